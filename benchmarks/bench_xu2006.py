@@ -70,10 +70,10 @@ def main() -> int:
             c = one("fmu, iterated, full track", base + ITERATED, "fmu", out, fmu_dir)
         if a and c:
             print(f"wall-time ratio iterated full track / predictive (fmu): {c['wall'] / a['wall']:.2f}")
-        print("-- per macro step, fmu and in process advanced in turns (blocks of 100 steps, medians; set-up excluded)")
+        print("-- per macro step, advanced in turns (blocks of 100 steps, medians; set-up excluded)")
         turns(base, out / "fmus")
-        print("-- where a predictive macro step goes (in process, ms per step)")
-        breakdown(base)
+        print("-- where a predictive macro step goes (ms per step; blocks of 100 steps in turns)")
+        breakdown(base, out / "fmus")
         if not args.all:
             return 0
         print("-- accelerations of the iterated scheme (in process)")
@@ -97,9 +97,52 @@ ITERATED = ["vehicle.coupling=iterated", "track.coupling=iterated", "track.windo
 
 
 def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -> None:
-    """Milliseconds per macro step through the FMUs and in process, the two executions advancing in turns."""
+    """Milliseconds per macro step through the FMUs (with the FMUs' direct path, and with it turned off:
+    every set and get through pythonfmu's wrapper) and in process, the executions advancing in turns."""
     import numpy as np
 
+    from railcosim.fmus.base import DIRECT_ENV
+    from railcosim.orchestrator.master import Execution
+    from railcosim.orchestrator.runner import build_components, build_system, make_master
+    from railcosim.orchestrator.scenario import load_scenario
+
+    scen = load_scenario(SCEN, sets)
+    runs = {}
+    for label, mode, direct in (("fmu", "fmu", "1"), ("fmu, direct path off", "fmu", "0"),
+                                ("in-process", "in-process", "1")):
+        saved = os.environ.get(DIRECT_ENV)
+        os.environ[DIRECT_ENV] = direct  # read when an FMU is instantiated (in initialize)
+        try:
+            comps = build_components(scen, mode, fmu_dir)
+            ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
+            ex.initialize()
+        finally:
+            if saved is None:
+                os.environ.pop(DIRECT_ENV)
+            else:
+                os.environ[DIRECT_ENV] = saved
+        runs[label] = (ex, [])
+    for _ in range(min(steps, scen.n_steps) // block):
+        for ex, blocks in runs.values():
+            t0 = time.perf_counter()
+            for _ in range(block):
+                ex.step()
+            blocks.append(1e3 * (time.perf_counter() - t0) / block)
+    med = {m: float(np.median(b)) for m, (_, b) in runs.items()}
+    ref = np.array(runs["in-process"][1])
+    for label in ("fmu", "fmu, direct path off"):
+        ratio = float(np.median(np.array(runs[label][1]) / ref))
+        print(f"{label:<22} {med[label]:.3f} ms per step, ratio to in-process (paired blocks) {ratio:.3f}, "
+              f"real-time factor {1.0 / med[label]:.2f}")
+    print(f"{'in-process':<22} {med['in-process']:.3f} ms per step")
+    for ex, _ in runs.values():
+        ex.terminate()
+
+
+def breakdown(sets: list[str], fmu_dir: Path, steps: int = 2000, block: int = 100) -> None:
+    """Time per macro step of each component's do_step, of the set and get calls (through the FMUs: the FMI
+    calls fmi2SetReal and fmi2GetReal; in process: the array copies) and of the rest (the master's exchange),
+    through the FMUs and in process, the two advancing in turns in blocks."""
     from railcosim.orchestrator.master import Execution
     from railcosim.orchestrator.runner import build_components, build_system, make_master
     from railcosim.orchestrator.scenario import load_scenario
@@ -108,42 +151,28 @@ def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -
     runs = {}
     for mode in ("fmu", "in-process"):
         comps = build_components(scen, mode, fmu_dir)
+        timers = {c.name: StepTimer(c) for c in comps}
+        calls = [StepTimer(c, method=m) for c in comps for m in ("set_input_values", "get_output_values")]
         ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
         ex.initialize()
-        runs[mode] = (ex, [])
-    for _ in range(min(steps, scen.n_steps) // block):
-        for ex, blocks in runs.values():
+        for tm in (*timers.values(), *calls):
+            tm.seconds = 0.0
+        runs[mode] = (ex, timers, calls, [0.0])
+    n = min(steps, scen.n_steps) // block * block
+    for _ in range(n // block):
+        for ex, _, _, wall in runs.values():
             t0 = time.perf_counter()
             for _ in range(block):
                 ex.step()
-            blocks.append(1e3 * (time.perf_counter() - t0) / block)
-    med = {m: float(np.median(b)) for m, (_, b) in runs.items()}
-    ratio = float(np.median(np.array(runs["fmu"][1]) / np.array(runs["in-process"][1])))
-    print(f"fmu {med['fmu']:.3f} ms, in-process {med['in-process']:.3f} ms per step; ratio of paired blocks "
-          f"{ratio:.3f}; real-time factor through the FMUs {1.0 / med['fmu']:.2f}")
-    for ex, _ in runs.values():
+            wall[0] += time.perf_counter() - t0
+    for mode, (ex, timers, calls, wall) in runs.items():
+        spent = {k: tm.seconds for k, tm in timers.items()}
+        io = sum(tm.seconds for tm in calls)
+        parts = "  ".join(f"{k} {1e3 * v / n:.3f}" for k, v in spent.items())
+        rest = wall[0] - sum(spent.values()) - io
+        print(f"{mode:<11} total {1e3 * wall[0] / n:.3f}  {parts}  set/get {1e3 * io / n:.3f}  "
+              f"master {1e3 * rest / n:.3f}")
         ex.terminate()
-
-
-def breakdown(sets: list[str], steps: int = 1000) -> None:
-    """Time per macro step of each component's do_step and of the rest (master, set/get), in process."""
-    from railcosim.orchestrator.master import Execution
-    from railcosim.orchestrator.runner import build_components, build_system, make_master
-    from railcosim.orchestrator.scenario import load_scenario
-
-    scen = load_scenario(SCEN, sets)
-    comps = build_components(scen, "in-process")
-    timers = {c.name: StepTimer(c) for c in comps}
-    ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
-    ex.initialize()
-    n = min(steps, scen.n_steps)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        ex.step()
-    wall = time.perf_counter() - t0
-    spent = {k: tm.seconds for k, tm in timers.items()}
-    parts = "  ".join(f"{k} {1e3 * v / n:.3f}" for k, v in spent.items())
-    print(f"total {1e3 * wall / n:.3f}  {parts}  master and exchange {1e3 * (wall - sum(spent.values())) / n:.3f}")
 
 
 if __name__ == "__main__":

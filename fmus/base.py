@@ -15,13 +15,18 @@ turns it into the FMU's slave script, importing a private copy of this package (
   instantiates the class to write modelDescription.xml, so the constructor stays cheap), stepped in
   ``do_step``; the FMI 2.0 state machine is enforced (:class:`SubsystemSlave`);
 * state: ``fmi2GetFMUstate``/``fmi2SetFMUstate`` copy the subsystem's whole internal state (arrays
-  included) and ``fmi2SerializeFMUstate`` pickles it; a state can be set into any instance.
+  included) and ``fmi2SerializeFMUstate`` pickles it; a state can be set into any instance;
+* the direct path: between steps the FMU's C wrapper (``fmus/status_shim.c``) sets inputs and gets outputs
+  in the model's own input and output arrays without entering Python; the slave binds those arrays to it and
+  says when they are the inputs and outputs (:meth:`SubsystemSlave._refresh_direct`).
 """
 
 from __future__ import annotations
 
+import _ctypes
 import ctypes
 import math
+import os
 import pickle
 import sys
 import traceback
@@ -82,6 +87,12 @@ only (an unknown one is an error) and only messages of the enabled ones reach th
 TIME_TOLERANCE = 1.0e-9
 """Relative tolerance [1] (of max(1 s, |t|)) within which a ``doStep`` communication point equals the
 FMU's time: the sum of n steps h differs from n·h by rounding only (about n·1e-16·t)."""
+
+
+DIRECT_ENV = "RAILCOSIM_FMU_DIRECT"
+"""Environment variable: ``0`` when an instance is created turns the direct path off for it (every set and
+get then goes through pythonfmu's wrapper, as on a platform without the C wrapper); to compare, or to rule the
+direct path out when a result is in doubt. Anything else, or unset: on."""
 
 
 class SlaveError(Exception):
@@ -177,14 +188,64 @@ class SubsystemSlave(Fmi2Slave):
         # set through them (the checked path) is handed to the component before the next step (_dict_newer).
         self._arrays_newer = False
         self._dict_newer = False
+        # the direct path (the C wrapper sets and gets the arrays itself): its binder, the arrays bound, the flags
+        self._direct = (_direct_binder(self.resources) if self._shimmed and os.environ.get(DIRECT_ENV, "1") != "0"
+                        else None)
+        self._direct_bound: tuple | None = None
+        self._direct_flags = None
 
     def _sync_dicts(self) -> None:
-        """The dicts of inputs and outputs from the component's arrays, if those are newer."""
-        if self._arrays_newer:
+        """The dicts of inputs and outputs from the component's arrays, if those are newer (set or stepped
+        here, or inputs set by the C wrapper's direct path)."""
+        flags = self._direct_flags
+        if self._arrays_newer or (flags is not None and flags[1]):
             comp = self._component
             self._inputs.update(zip(self._in_order, comp._u.tolist()))
             self._outputs.update(zip(self._out_order, comp._y.tolist()))
             self._arrays_newer = False
+            if flags is not None:
+                flags[1] = 0
+
+    # --- the direct path ---------------------------------------------------------------------------------
+    def _refresh_direct(self) -> None:
+        """Tell the C wrapper whether the model's arrays are the inputs and outputs now (the step phase, a
+        model with ``direct_ports``, no input pending on the checked path), binding them first if the model
+        holds other arrays than those bound (a restored state brings new ones). Run at the end of every
+        call the slave handles (:meth:`_guard`), so inside a call the wrapper forwarded, as binding needs."""
+        if self._direct is None:
+            return
+        comp = self._component
+        hot = self._phase == "step" and not self._dict_newer and getattr(comp, "direct_ports", False)
+        if hot:
+            bound = self._direct_bound
+            if bound is None or bound[0] is not comp._u or bound[1] is not comp._y:
+                hot = self._bind_direct(comp)
+        if self._direct_flags is not None:
+            self._direct_flags[0] = int(hot)
+
+    def _bind_direct(self, comp) -> bool:
+        """Bind the model's input and output arrays and the value references' positions in them."""
+        u, y = comp._u, comp._y
+        ok = all(isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous
+                 for a in (u, y))
+        if ok:
+            n = max(self.vars) + 1
+            in_pos, out_pos = np.full(n, -1, dtype=np.intc), np.full(n, -1, dtype=np.intc)
+            for vr, name in self._input_vr.items():
+                in_pos[vr] = comp._in_pos[name]
+            for vr, name in self._output_vr.items():
+                out_pos[vr] = comp._out_pos[name]
+            flags = self._direct(u.ctypes.data, u.size, y.ctypes.data, y.size, in_pos.ctypes.data,
+                                 out_pos.ctypes.data, n)
+            ok = bool(flags)
+        if not ok:  # the wrapper cannot take them: pythonfmu's path from now on
+            if self._direct_flags is not None:
+                self._direct_flags[0] = 0
+            self._direct = None
+            return False
+        self._direct_bound = (u, y)  # kept alive while bound
+        self._direct_flags = flags.contents
+        return True
 
     def _output_getter(self, name):
         def get():
@@ -240,13 +301,17 @@ class SubsystemSlave(Fmi2Slave):
             raise SlaveError(message)
 
     def _guard(self, call: str, fn, *args):
-        """Run one FMI call: a SlaveError or any exception of the model becomes fmi2Error."""
+        """Run one FMI call: a SlaveError or any exception of the model becomes fmi2Error. Then the C wrapper
+        learns whether its direct path may serve the next calls (:meth:`_refresh_direct`)."""
         try:
             return fn(*args)
         except SlaveError as exc:
             self._fail(str(exc))
         except Exception:
             self._fail(f"{call} failed:\n{traceback.format_exc()}")
+        finally:
+            if self._direct is not None:
+                self._refresh_direct()
         return None
 
     def _allowed(self, call: str, *phases: str) -> None:
@@ -290,14 +355,16 @@ class SubsystemSlave(Fmi2Slave):
     def _push_dict(self) -> None:
         """Hand the component the inputs set through the checked path (the dict) since the last step."""
         comp = self._component
-        if hasattr(comp, "set_input_values"):  # the dict holds the inputs in the port table's order
+        if getattr(comp, "direct_ports", False):  # the dict holds the inputs in the port table's order
             comp.set_input_values(slice(None), list(self._inputs.values()))
         else:
             comp.set_inputs(self._inputs)
         self._dict_newer = False
+        if self._direct is not None:  # the arrays are the inputs again: the direct path may serve
+            self._refresh_direct()
 
     def set_real(self, vrs, values):
-        if self._phase == "step" and hasattr(self._component, "set_input_values"):
+        if self._phase == "step" and getattr(self._component, "direct_ports", False):
             # inputs between steps: no check left to make if all are inputs and all finite (a sum of finite
             # values that is not finite can only be an overflow: then the checked path tests each value)
             pos = self._hot_positions(self._set_pos, self._input_vr, self._in_pos, vrs)
@@ -326,7 +393,7 @@ class SubsystemSlave(Fmi2Slave):
             return [default] * len(vrs)
 
     def get_real(self, vrs):
-        if self._phase == "step" and hasattr(self._component, "get_output_values"):
+        if self._phase == "step" and getattr(self._component, "direct_ports", False):
             pos = self._hot_positions(self._get_pos, self._output_vr, self._out_pos, vrs)
             if pos is not None:
                 return self._component.get_output_values(pos).tolist()
@@ -388,25 +455,43 @@ class SubsystemSlave(Fmi2Slave):
         self._guard("fmi2ExitInitializationMode", run)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        def run():
-            self._allowed("fmi2DoStep", "step")
-            t, h = float(current_time), float(step_size)
-            if abs(t - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
-                raise SlaveError(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not the FMU's time "
-                                 f"{self._time!r} s (the end of the last step)")
-            if not (math.isfinite(h) and h > 0.0):
-                raise SlaveError(f"fmi2DoStep: communicationStepSize = {h!r} s must be finite and > 0")
-            comp = self._component
-            if self._dict_newer or not hasattr(comp, "set_input_values"):
-                self._push_dict()
-            comp.do_step(self._time, h)
-            if hasattr(comp, "get_output_values"):
-                self._arrays_newer = True  # the outputs are in the component's array (see _sync_dicts)
-            else:
-                self._outputs.update(comp.outputs_dict())
-            self._time = self._time + h
-        self._guard("fmi2DoStep", run)
+        comp, t = self._component, self._time
+        if (self._phase == "step" and not self._dict_newer and getattr(comp, "direct_ports", False)
+                and abs(current_time - t) <= TIME_TOLERANCE * max(1.0, abs(t)) and 0.0 < step_size < math.inf):
+            # the step between steps, its inputs in the model's array already: what _checked_step checks and
+            # does in this case, in fewer operations (a macro step's own cost through the FMU)
+            try:
+                comp.do_step(t, step_size)
+            except Exception:
+                self._fail(f"fmi2DoStep failed:\n{traceback.format_exc()}")
+                self._refresh_direct()
+                return True
+            self._arrays_newer = True  # the outputs are in the component's array (see _sync_dicts)
+            self._time = t + step_size
+            bound = self._direct_bound
+            if bound is not None and (bound[0] is not comp._u or bound[1] is not comp._y):
+                self._refresh_direct()  # a model that replaced its arrays in the step: bind the new ones
+            return True
+        self._guard("fmi2DoStep", self._checked_step, current_time, step_size)
         return True  # a failure is fmi2Error (reported above), never fmi2Discard
+
+    def _checked_step(self, current_time: float, step_size: float) -> None:
+        self._allowed("fmi2DoStep", "step")
+        t, h = float(current_time), float(step_size)
+        if abs(t - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
+            raise SlaveError(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not the FMU's time "
+                             f"{self._time!r} s (the end of the last step)")
+        if not (math.isfinite(h) and h > 0.0):
+            raise SlaveError(f"fmi2DoStep: communicationStepSize = {h!r} s must be finite and > 0")
+        comp = self._component
+        if self._dict_newer or not getattr(comp, "direct_ports", False):
+            self._push_dict()
+        comp.do_step(self._time, h)
+        if getattr(comp, "direct_ports", False):
+            self._arrays_newer = True  # the outputs are in the component's array (see _sync_dicts)
+        else:
+            self._outputs.update(comp.outputs_dict())
+        self._time = self._time + h
 
     def terminate(self):
         def run():
@@ -445,6 +530,8 @@ class SubsystemSlave(Fmi2Slave):
                 self._component = None
             self._initialized_for = state["initialized_for"]
             self._arrays_newer = self._dict_newer = False  # the component's arrays were saved with the dicts
+            if self._direct_flags is not None:
+                self._direct_flags[1] = 0
             self._phase, self._error_cause = state["phase"], ""
             self.log(f"{self.instance_name}: state restored at t = {self._time:g} s ({self._phase} phase)",
                      Fmi2Status.ok, "logEvents")
@@ -457,6 +544,36 @@ class SubsystemSlave(Fmi2Slave):
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
         return pickle.loads(state)
+
+
+_DirectFlags = ctypes.c_int * 2
+"""``DirectFlags`` of ``fmus/status_shim.c``: [hot (written by the slave), inputs_set (written by the wrapper)]."""
+
+_BIND = ctypes.CFUNCTYPE(ctypes.POINTER(_DirectFlags), ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p,
+                         ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t)
+
+
+def _direct_binder(resources: str):
+    """``railcosim_direct_bind`` of this FMU's C wrapper (``binaries/<platform>/<modelIdentifier>.so`` beside
+    ``resources``) if the host has loaded that very file; else None (pythonfmu's path serves every call).
+
+    The library is looked up with ``RTLD_NOLOAD`` and the reference that takes is given back at once: the
+    host alone decides when the wrapper is unloaded (its destructor must run then, see the wrapper)."""
+    folder = Path(resources).parent / "binaries" / _PLATFORM
+    for so in sorted(folder.glob("*.so")):
+        if so.name.endswith("_pythonfmu.so"):
+            continue
+        try:
+            lib = ctypes.CDLL(str(so), mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+        except OSError:
+            continue
+        try:
+            return _BIND(ctypes.cast(lib.railcosim_direct_bind, ctypes.c_void_p).value)
+        except AttributeError:
+            continue
+        finally:
+            _ctypes.dlclose(lib._handle)
+    return None
 
 
 def _shim_platforms(resources: str) -> set[str]:

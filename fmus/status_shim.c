@@ -10,7 +10,17 @@
  *   - implements fmi2SetDebugLogging: the categories are those of resources/log_categories.txt (the
  *     modelDescription's LogCategories, one a line); an unknown one is refused with fmi2Error; messages
  *     of status OK, Warning or Discard reach the host's logger only when their category (or logAll) is
- *     enabled; Error and Fatal messages always do.
+ *     enabled; Error and Fatal messages always do;
+ *   - sets the inputs and gets the outputs between steps itself (the direct path): the slave binds the
+ *     arrays holding its model's inputs and outputs, and the value references' positions in them, through
+ *     railcosim_direct_bind (called from Python during a forwarded call, so it binds the instance of that
+ *     call), and raises the flag `hot` while those arrays are the inputs and outputs (step phase, nothing
+ *     pending on its checked path). Then fmi2SetReal of finite values of inputs only and fmi2GetReal of
+ *     outputs only read and write those arrays without entering Python (pythonfmu's wrapper builds Python
+ *     lists and calls the slave at several µs a call); anything else (another variable, a non-finite
+ *     value, another phase) is forwarded, so the slave's checks and messages are unchanged. The flag
+ *     `inputs_set` tells the slave that inputs were set here. fmi2Reset and fmi2FreeInstance unbind first,
+ *     and any call ending in fmi2Error or fmi2Fatal lowers `hot`.
  *
  * Build: cc -shared -fPIC -O2 -o X.so status_shim.c -ldl  (railcosim.orchestrator.build does it).
  */
@@ -19,6 +29,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <math.h>
 
 typedef void* fmi2Component;
 typedef void* fmi2ComponentEnvironment;
@@ -47,6 +58,22 @@ typedef struct {
 
 #define MAX_CATEGORIES 32
 
+/* the direct path's flags, shared with the slave (railcosim.fmus.base reads them as two ints) */
+typedef struct {
+    int hot;         /* written by the slave: 1 while u and y are the inputs and outputs */
+    int inputs_set;  /* written here when the direct path set inputs; the slave clears it */
+} DirectFlags;
+
+typedef struct {
+    DirectFlags flags;
+    double* u;        /* the model's input array (owned by the slave, which keeps it alive while bound) */
+    double* y;        /* its output array */
+    int* in_pos;      /* by value reference: position in u, or -1 (not an input) */
+    int* out_pos;     /* by value reference: position in y, or -1 (not an output) */
+    size_t nvr;
+    unsigned long long calls;  /* calls served here (railcosim_direct_calls) */
+} Direct;
+
 typedef struct {
     fmi2Component inner;
     fmi2CallbackFunctions host;   /* the host's callbacks */
@@ -57,9 +84,53 @@ typedef struct {
     unsigned enabled;             /* bit i: category i enabled */
     int ncat;
     char* cats[MAX_CATEGORIES];
+    Direct direct;
 } Shim;
 
 static void* lib = NULL;
+
+/* the instance whose call is being forwarded on this thread (railcosim_direct_bind binds that one) */
+static __thread Shim* current = NULL;
+
+static void unbind(Shim* s) {
+    s->direct.flags.hot = 0;
+    s->direct.flags.inputs_set = 0;
+    s->direct.u = s->direct.y = NULL;
+    free(s->direct.in_pos);
+    free(s->direct.out_pos);
+    s->direct.in_pos = s->direct.out_pos = NULL;
+    s->direct.nvr = 0;
+}
+
+/* Called by the slave (Python, through ctypes) during a forwarded call: bind u[nu] and y[ny] and the value
+ * references' positions (in_pos, out_pos of length nvr, -1 for none) to the instance of that call. Returns
+ * the flags (hot lowered: the slave raises it), or NULL when no call of this library is under way on this
+ * thread or a position is out of range (the slave then keeps to pythonfmu's path). */
+DirectFlags* railcosim_direct_bind(double* u, size_t nu, double* y, size_t ny, const int* in_pos,
+                                   const int* out_pos, size_t nvr) {
+    Shim* s = current;
+    if (s == NULL) return NULL;
+    for (size_t i = 0; i < nvr; i++)
+        if (in_pos[i] >= (long)nu || out_pos[i] >= (long)ny) return NULL;
+    unbind(s);
+    s->direct.in_pos = malloc(nvr * sizeof(int) + 1);
+    s->direct.out_pos = malloc(nvr * sizeof(int) + 1);
+    if (s->direct.in_pos == NULL || s->direct.out_pos == NULL) {
+        unbind(s);
+        return NULL;
+    }
+    memcpy(s->direct.in_pos, in_pos, nvr * sizeof(int));
+    memcpy(s->direct.out_pos, out_pos, nvr * sizeof(int));
+    s->direct.nvr = nvr;
+    s->direct.u = u;
+    s->direct.y = y;
+    return &s->direct.flags;
+}
+
+/* the number of calls the direct path served for an instance (diagnostics and tests) */
+unsigned long long railcosim_direct_calls(fmi2Component c) {
+    return c ? ((Shim*)c)->direct.calls : 0;
+}
 
 static void* inner_symbol(const char* name) {
     if (lib == NULL) {
@@ -208,7 +279,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     s->name = strdup(name ? name : "");
     read_categories(s, location);
     s->enabled = loggingOn ? ~0u : 0u;
+    Shim* prev = current;
+    current = s;
     s->inner = p_fmi2Instantiate(name, type, guid, location, &s->mine, visible, 1);
+    current = prev;
     if (s->inner == NULL) {
         for (int i = 0; i < s->ncat; i++) free(s->cats[i]);
         free(s->name);
@@ -223,6 +297,7 @@ void fmi2FreeInstance(fmi2Component c) {
     INNER(F, fmi2FreeInstance)
     Shim* s = (Shim*)c;
     if (s == NULL) return;
+    unbind(s);
     if (p_fmi2FreeInstance) p_fmi2FreeInstance(s->inner);
     for (int i = 0; i < s->ncat; i++) free(s->cats[i]);
     free(s->name);
@@ -256,8 +331,8 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,
 /* every other call: forwarded; fmi2Error if the slave logged an error during it. mode: REFUSED calls are
  * refused after the shim's own fmi2Error, ALLOWED ones pass, CLEARS ones pass and end the error state. */
 enum { REFUSED, ALLOWED, CLEARS };
-#define FORWARD(name, mode, params, args)                                                         \
-    fmi2Status name params {                                                                       \
+#define FORWARD_CALL(linkage, fname, name, mode, pre, params, args)                                       \
+    linkage fmi2Status fname params {                                                              \
         typedef fmi2Status (*F) params;                                                            \
         INNER(F, name)                                                                             \
         Shim* s = (Shim*)c;                                                                        \
@@ -267,25 +342,64 @@ enum { REFUSED, ALLOWED, CLEARS };
                      "(fmi2SetDebugLogging failed); restore a state (fmi2SetFMUstate), reset or free it"); \
             return fmi2Error;                                                                      \
         }                                                                                          \
+        pre;                                                                                       \
         c = s->inner;                                                                              \
         s->error = 0;                                                                              \
+        Shim* prev = current;                                                                      \
+        current = s;                                                                               \
         fmi2Status status = p_##name args;                                                         \
+        current = prev;                                                                            \
         if (s->error && status < fmi2Error) status = fmi2Error;                                    \
+        if (status >= fmi2Error) s->direct.flags.hot = 0;                                          \
         if ((mode) == CLEARS && status <= fmi2Warning) s->broken = 0;                              \
         return status;                                                                             \
     }
+#define FORWARD(name, mode, params, args) FORWARD_CALL(, name, name, mode, (void)0, params, args)
+
+/* the direct path: inputs set, outputs got without entering Python (see the head of this file); false when
+ * the call must be forwarded */
+static int direct_set(Shim* s, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    Direct* d = &s->direct;
+    if (!d->flags.hot || s->broken) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= d->nvr || d->in_pos[vr[i]] < 0 || !isfinite(v[i])) return 0;
+    for (size_t i = 0; i < n; i++) d->u[d->in_pos[vr[i]]] = v[i];
+    d->flags.inputs_set = 1;
+    d->calls++;
+    return 1;
+}
+
+static int direct_get(Shim* s, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    Direct* d = &s->direct;
+    if (!d->flags.hot) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= d->nvr || d->out_pos[vr[i]] < 0) return 0;
+    for (size_t i = 0; i < n; i++) v[i] = d->y[d->out_pos[vr[i]]];
+    d->calls++;
+    return 1;
+}
 
 FORWARD(fmi2SetupExperiment, REFUSED, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0, fmi2Boolean stopDef,
                               fmi2Real t1), (c, tolDef, tol, t0, stopDef, t1))
 FORWARD(fmi2EnterInitializationMode, REFUSED, (fmi2Component c), (c))
 FORWARD(fmi2ExitInitializationMode, REFUSED, (fmi2Component c), (c))
 FORWARD(fmi2Terminate, REFUSED, (fmi2Component c), (c))
-FORWARD(fmi2Reset, CLEARS, (fmi2Component c), (c))
-FORWARD(fmi2GetReal, ALLOWED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
+FORWARD_CALL(, fmi2Reset, fmi2Reset, CLEARS, unbind(s), (fmi2Component c), (c))
+FORWARD_CALL(static, forward_get_real, fmi2GetReal, ALLOWED, (void)0,
+             (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    if (c != NULL && direct_get((Shim*)c, vr, n, v)) return fmi2OK;
+    return forward_get_real(c, vr, n, v);
+}
 FORWARD(fmi2GetInteger, ALLOWED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v))
 FORWARD(fmi2GetBoolean, ALLOWED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v))
 FORWARD(fmi2GetString, ALLOWED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v))
-FORWARD(fmi2SetReal, REFUSED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v))
+FORWARD_CALL(static, forward_set_real, fmi2SetReal, REFUSED, (void)0,
+             (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v))
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    if (c != NULL && direct_set((Shim*)c, vr, n, v)) return fmi2OK;
+    return forward_set_real(c, vr, n, v);
+}
 FORWARD(fmi2SetInteger, REFUSED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
         (c, vr, n, v))
 FORWARD(fmi2SetBoolean, REFUSED, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),

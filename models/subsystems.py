@@ -63,6 +63,10 @@ def _copy(value: Any) -> Any:
 class _Base(Component):
     SPECS: Sequence = ()
     SETTINGS: Sequence[Setting] = ()
+    direct_ports = True
+    """The inputs and outputs are the float arrays ``_u`` and ``_y`` (positions ``_in_pos``, ``_out_pos``),
+    set and read without side effects: an FMU's C wrapper may set and get them directly between steps
+    (see ``fmus/status_shim.c``). A subclass whose setting or getting of ports does more sets it False."""
 
     @classmethod
     def check(cls, values: Mapping[str, Any], origin: str) -> list[str]:

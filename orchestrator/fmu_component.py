@@ -1,8 +1,8 @@
 """An FMI 2.0 co-simulation FMU behind the :class:`~railcosim.models.component.Component` interface.
 
 Any FMU that a scenario names (ours or a user's own) is driven through fmpy's low-level
-:class:`fmpy.fmi2.FMU2Slave`. Value references are resolved once; set/get use prebuilt ctypes arrays
-(about 1 µs per scalar crosses the boundary). Every ``doStep`` passes
+:class:`fmpy.fmi2.FMU2Slave`. Value references are resolved once; set/get use prebuilt ctypes arrays, and
+the step's calls go to the binary's functions directly (:func:`_hot_functions`). Every ``doStep`` passes
 ``noSetFMUStatePriorToCurrentPoint = False`` since an iterating master may roll it back, and every
 state got with ``fmi2GetFMUstate`` is freed by :meth:`free_state` (states leak otherwise).
 Messages the FMU logs are kept and attached to errors.
@@ -119,6 +119,26 @@ def _install_signal_handlers() -> None:
         if previous in (signal.SIG_IGN, None) or previous is signal.default_int_handler:
             continue
         signal.signal(sig, functools.partial(_on_signal, previous=previous))
+
+
+HOT_CALLS = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
+"""The FMI functions of a macro step (the hot path calls them without fmpy's wrapper)."""
+
+
+def _hot_functions(slave: FMU2Slave, unzip: Path) -> dict[str, Any]:
+    """:data:`HOT_CALLS` of the FMU's binary, as the hot path calls them.
+
+    For an FMU built by railcosim (``resources/status_shim.txt``: pythonfmu's binary behind railcosim's C
+    wrapper, which runs the slave's Python on the calling thread) they are called holding the GIL (ctypes'
+    ``PYFUNCTYPE``): pythonfmu then finds the GIL with its thread instead of the host releasing it and
+    pythonfmu taking it back (about 1 µs a call saved). Any other
+    FMU's functions are called as fmpy calls them, the GIL released: such a binary may call the logger from
+    a thread of its own while the call waits for it."""
+    raw = {f: slave._functions[f] for f in HOT_CALLS}
+    if not (unzip / "resources" / "status_shim.txt").is_file():
+        return raw
+    return {f: ctypes.PYFUNCTYPE(fn.restype, *fn.argtypes)(ctypes.cast(fn, ctypes.c_void_p).value)
+            for f, fn in raw.items()}
 
 
 def _remove_stale() -> None:
@@ -306,7 +326,7 @@ class FmuComponent(Component):
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_libc.free)
         self._callbacks = cb
-        self._raw = {f: self.slave._functions[f] for f in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")}
+        self._raw = _hot_functions(self.slave, Path(self._unzip))
         # logging on: pythonfmu forwards the slave's log messages (tracebacks on failure) only then
         self._call("instantiate", self.slave.instantiate, False, cb, True)
         self._call("setupExperiment", self.slave.setupExperiment, None, start_time)

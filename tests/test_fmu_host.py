@@ -8,6 +8,7 @@ keeps every message, so that each test can check the message names the variable.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
@@ -31,6 +32,7 @@ from fmpy.validation import validate_fmu
 from fmu_helpers import SHORT_TRACK, SHORT_WIND, STEP_S, TRACK_AXLES_M, TRACK_SPEED_M_S, WEIGHT_N
 from lxml import etree
 
+from railcosim.fmus.base import DIRECT_ENV
 from railcosim.orchestrator import build
 from railcosim.orchestrator.build import build_fmus
 from railcosim.orchestrator.fmu_component import _libc
@@ -374,6 +376,89 @@ def test_state_deserialised_into_an_instance_never_initialised(fmus, tmp_path, f
     finally:
         a.free()
         b.free()
+
+
+def _direct_calls(inst: Raw) -> int:
+    """How many sets and gets the C wrapper's direct path served for the instance (railcosim_direct_calls)."""
+    f = inst.s.dll.railcosim_direct_calls
+    f.restype, f.argtypes = ctypes.c_ulonglong, [ctypes.c_void_p]
+    return int(f(inst.s.component))
+
+
+def _raw_without_direct(monkeypatch, path, where: Path, name: str) -> Raw:
+    """An instance whose sets and gets all go through pythonfmu's wrapper (the second method)."""
+    monkeypatch.setenv(DIRECT_ENV, "0")  # read at fmi2Instantiate
+    try:
+        return Raw(path, where, name)
+    finally:
+        monkeypatch.delenv(DIRECT_ENV)
+
+
+def test_the_direct_path_gives_what_pythonfmu_path_gives_through_restores_resets_and_shared_instances(
+        fmus, tmp_path, monkeypatch):
+    """The C wrapper sets inputs and gets outputs itself between steps; the same calls through pythonfmu's
+    wrapper and the slave's checked path (an instance with the direct path off) give bitwise the same
+    values: after steps, after a restored state (the model then holds new arrays, bound again), after
+    fmi2Reset (a new slave object), and for two instances sharing one extraction (one wrapper, two bindings).
+    An input set on the direct path reads back through the slave (its dicts follow the arrays)."""
+    def track_in(k):  # axles moving on, wheel loads varying from step to step
+        return ({f"ws{j}_x": x + TRACK_SPEED_M_S * (k + 1) * STEP_S for j, x in enumerate(TRACK_AXLES_M, 1)}
+                | {f"ws{j}_{s}_Fy": 5.0e4 + 1.0e3 * j * (k % 3) for j in range(1, 5) for s in ("left", "right")})
+
+    ref = _raw_without_direct(monkeypatch, fmus["TrackFmu"], tmp_path, "reference")
+    a = Raw(fmus["TrackFmu"], tmp_path, "direct")
+    md = a.md
+    b = Raw.__new__(Raw)  # a second instance in a's extraction folder (so in a's copy of the wrapper)
+    b.md, b.vr, b.types, b.messages = md, a.vr, a.types, []
+    b.s = FMU2Slave(guid=md.guid, unzipDirectory=a.s.unzipDirectory,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="shared")
+    b._cb = a._cb
+    b.s.instantiate(callbacks=a._cb, loggingOn=True)
+    outputs = [u.variable.name for u in md.outputs]
+    axles = {f"ws{k}_x": x for k, x in enumerate(TRACK_AXLES_M, start=1)}
+
+    def step(inst, k):  # one fmi2SetReal of the inputs, the step, one fmi2GetReal of the outputs
+        given = track_in(k)
+        assert inst.status(inst.s.setReal, [inst.vr[n] for n in given], list(given.values())) == OK
+        assert inst.status(inst.s.doStep, k * STEP_S, STEP_S) == OK
+        return inst.get(outputs)
+
+    try:
+        for inst in (ref, a, b):
+            inst.start(SHORT_TRACK, axles)
+        assert _direct_calls(a) == _direct_calls(b) == 0  # nothing set or got between steps yet
+        for k in range(3):
+            expected = step(ref, k)
+            assert np.array_equal(step(a, k), expected) and np.array_equal(step(b, k), expected)
+        # a set and a get a step, but the first set: the inputs given in initialisation mode are handed to the
+        # model first (the slave's checked path), and the direct path serves from the next call
+        assert _direct_calls(ref) == 0 and _direct_calls(a) == _direct_calls(b) == 5
+        names = list(track_in(0))
+        assert np.array_equal(a.get(names), np.array(list(track_in(2).values())))  # read back (after a step)
+        assert a.status(a.s.setReal, [a.vr[n] for n in names], list(track_in(3).values())) == OK
+        assert np.array_equal(a.get(names), np.array(list(track_in(3).values())))  # and set on the direct path only
+        saved = {inst: inst.s.getFMUstate() for inst in (ref, a)}
+        for k in range(3, 5):  # a detour, then back
+            step(ref, k), step(a, k)
+        for inst in (ref, a):
+            assert inst.status(inst.s.setFMUstate, saved[inst]) == OK
+            inst.s.freeFMUstate(saved[inst])
+        before = _direct_calls(a)
+        for k in range(3, 6):
+            expected = step(ref, k)
+            assert np.array_equal(step(a, k), expected)
+            assert np.array_equal(step(b, k), expected)  # the other binding in the same wrapper untouched
+        assert _direct_calls(a) == before + 6  # bound again to the restored model's arrays
+        assert np.any(expected != 0.0)
+        for inst in (ref, a):
+            assert inst.status(inst.s.reset) == OK
+            inst.start(SHORT_TRACK, axles)
+        for k in range(2):
+            assert np.array_equal(step(a, k), step(ref, k))
+        assert _direct_calls(a) == before + 6 + 3  # bound again for the new slave object (first set: as above)
+    finally:
+        for inst in (b, a, ref):
+            inst.free()
 
 
 def test_log_categories_are_checked_and_honoured(fmus, tmp_path):
