@@ -3,14 +3,19 @@
 Prints, for an excerpt of the paper's case (default 2.0 s of the 23 s; ``--duration 23`` for all of it):
 wall time, real-time factor (simulated / wall), macro steps, mean and max sweeps per macro step, for
 
-* the predictive coupling on the moving-window track (the default) through the FMUs and in process (their
-  wall-time ratio), against the paper's iterated scheme on the full 2001-station track (the scheme before
-  the predictive coupling: end-of-step inputs, iterated Gauss–Seidel with rollback, IQN-ILS) in the same run;
-* where the time of a predictive macro step goes (track, vehicle, wind, master and FMU calls), in process;
+* the predictive coupling on the moving-window track (the default) through the FMUs and in process, each
+  ``--pairs`` times (default 2) in the order fmu, in-process, in-process, fmu, and their wall-time ratio (of
+  the sums), against the paper's iterated scheme on the full 2001-station track (the scheme before the
+  predictive coupling: end-of-step inputs, iterated Gauss–Seidel with rollback, IQN-ILS) in the same run;
+* per macro step, through the FMUs (with the FMUs' direct path and with it off) and in process, advanced in
+  turns;
+* where the time of a predictive macro step goes (track, vehicle, wind, set/get calls, master), through the
+  FMUs and in process;
 * with ``--all``: each acceleration (none, aitken, iqn-ils, iqn-imvj) and both sweep orders of the iterated
   scheme, in process.
 
-Usage: ``python benchmarks/bench_xu2006.py [--duration S] [--quick]``. No assertion: figures only.
+Usage: ``python benchmarks/bench_xu2006.py [--duration S] [--pairs N] [--no-iterated] [--all]``. No
+assertion: figures only.
 """
 
 from __future__ import annotations
@@ -32,10 +37,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios" / "xu2006.toml"
 
 
-def one(label: str, sets: list[str], mode: str, out: Path, fmu_dir: Path) -> dict:
+def one(label: str, sets: list[str], mode: str, out: Path, fmu_dir: Path, folder: str | None = None) -> dict:
     t0 = time.perf_counter()
     try:
-        s = run_scenario(SCEN, sets, out / label, mode=mode, progress=False, fmu_dir=fmu_dir, report=False)
+        s = run_scenario(SCEN, sets, out / (folder or label), mode=mode, progress=False, fmu_dir=fmu_dir,
+                         report=False)
     except Exception as exc:  # a diverging acceleration is a result too
         print(f"{label:<34} failed: {str(exc).splitlines()[0][:110]}")
         return {}
@@ -51,6 +57,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=2.0, help="simulated time per run, s (23 for the full case)")
     ap.add_argument("--no-iterated", action="store_true", help="leave out the (slow) iterated scheme")
     ap.add_argument("--all", action="store_true", help="also the accelerations and sweep orders of the iterated scheme")
+    ap.add_argument("--pairs", type=int, default=2,
+                    help="runs of each mode of the predictive coupling, in the order fmu, in-process, in-process, fmu, …")
     args = ap.parse_args()
     base = [f"simulation.stop_time_s={args.duration}"]
     if args.duration < 4.25:
@@ -60,10 +68,21 @@ def main() -> int:
         fmu_dir = ensure_fmus(out / "fmus")
         print(f"paper's case, {args.duration} s simulated, macro step 1 ms (defaults of xu2006.toml)")
         print(f"-- predictive coupling, {_window()} moving window (the default)")
-        a = one("fmu, predictive", base, "fmu", out, fmu_dir)
-        b = one("in-process, predictive", base, "in-process", out, fmu_dir)
-        if a and b:
-            print(f"wall-time ratio fmu / in-process: {a['wall'] / b['wall']:.3f}")
+        # in the order fmu, in-process, in-process, fmu (--pairs 2): a drift of the host's speed over the runs
+        # (its slow phases last minutes) falls on both modes alike
+        walls: dict[str, list[float]] = {"fmu": [], "in-process": []}
+        a = {}
+        for k in range(args.pairs):
+            for mode in (("fmu", "in-process") if k % 2 == 0 else ("in-process", "fmu")):
+                r = one(f"{mode}, predictive" + (f" ({k + 1})" if args.pairs > 1 else ""), base, mode, out, fmu_dir,
+                        f"{mode}-{k}")
+                if r:
+                    walls[mode].append(r["wall"])
+                    a = r if mode == "fmu" and not a else a
+        if walls["fmu"] and len(walls["fmu"]) == len(walls["in-process"]):
+            ratios = [f / i for f, i in zip(walls["fmu"], walls["in-process"])]
+            print(f"wall-time ratio fmu / in-process: {sum(walls['fmu']) / sum(walls['in-process']):.3f} (sums of "
+                  f"{args.pairs} runs each; per pair {', '.join(f'{r:.3f}' for r in ratios)})")
         c = {}
         if not args.no_iterated:
             print("-- the paper's iterated scheme on the full track (iqn-ils, tolerance 1e-4)")

@@ -13,7 +13,9 @@ Each FMU is self-contained: its ``resources/`` hold
   removes each extraction folder after its run) imports its own copy instead of reusing modules whose
   files have gone;
 * ``params/`` (the FMU parameters' start values), ``structure.json`` (the structural settings, such as
-  the track's number of axles), and the data the models read (``<pkg>/models/data``).
+  the track's number of axles), and the data the models read (``<pkg>/models/data``);
+* ``__pycache__/`` beside each module: its hash-checked bytecode for the building Python
+  (:func:`_compile_bytecode`).
 
 numpy and scipy come from the host's Python (as always with pythonfmu). :data:`HOST_REQUIREMENT` states
 what the host needs; it is written into each modelDescription (``description`` and a
@@ -279,6 +281,22 @@ def build_fmus(out_dir: str | Path, names: list[str] | None = None, n_axles: int
     return built
 
 
+def _compile_bytecode(tmp: Path) -> None:
+    """Compile every module staged in ``tmp`` into ``__pycache__`` as hash-checked bytecode (PEP 552).
+
+    An FMU is extracted afresh for every instance, so without these files its host's Python compiles the
+    FMU's private package each time (about 0.15 s an FMU, 0.44 s for the paper's three). A hash-checked
+    file is valid whatever the extracted files' times (a zip extraction does not keep them): Python takes it
+    when the source's hash matches, and compiles the source otherwise. Its name carries the building
+    Python's tag (``cpython-311``): a host of another version ignores it and compiles, as before."""
+    import py_compile
+
+    for folder in [d for d in tmp.rglob("__pycache__") if d.is_dir()]:  # the builder's own import wrote these
+        shutil.rmtree(folder)
+    for f in sorted(tmp.rglob("*.py")):
+        py_compile.compile(str(f), doraise=True, invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+
+
 def _write_fmu(tmp: Path, name: str, n_axles: int, path: Path) -> None:
     """Stage one FMU in ``tmp`` and zip it as pythonfmu would (its binaries, ``slavemodule.txt``), without
     pythonfmu's own package: the slave runs on the FMU's private copy of pythonfmu's runtime modules."""
@@ -300,11 +318,12 @@ def _write_fmu(tmp: Path, name: str, n_axles: int, path: Path) -> None:
         sys.path[:] = saved
         for mod in [m for m in sys.modules if m == pkg or m.startswith(pkg + ".") or m == script.stem]:
             del sys.modules[mod]
+    _compile_bytecode(tmp)
     binaries = Path(pythonfmu.__file__).parent / "resources" / "binaries"
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("modelDescription.xml", xml)
         for f in sorted(tmp.rglob("*")):
-            if f.is_file() and "__pycache__" not in f.parts:
+            if f.is_file():
                 zf.write(f, f"resources/{f.relative_to(tmp).as_posix()}")
         zf.writestr("resources/slavemodule.txt", script.stem)
         for f in sorted(binaries.rglob("*")):

@@ -14,6 +14,7 @@ import atexit
 import ctypes
 import functools
 import os
+import re
 import shutil
 import signal
 import tempfile
@@ -156,18 +157,24 @@ def _remove_stale() -> None:
 
 
 @functools.cache
-def _KNOWN_PORTS() -> dict[str, Port]:
+def _KNOWN_PORTS(n_axles: int = 4) -> dict[str, Port]:
+    """railcosim's port tables by name (the track's for ``n_axles`` axles)."""
     from railcosim.models.ports import track_ports, vehicle_ports, wind_ports
 
     out: dict[str, Port] = {}
-    for p in vehicle_ports() + track_ports(400) + wind_ports():
+    for p in vehicle_ports() + track_ports(n_axles) + wind_ports():
         out.setdefault(p.name, p)
     return out
 
 
-def _port(v) -> Port:
+def _axles_named(names) -> int:
+    """The highest wheel-set number k of the port names ``ws<k>_…`` (at least 4)."""
+    return max([4] + [int(m.group(1)) for m in map(re.compile(r"ws(\d+)_").match, names) if m])
+
+
+def _port(v, n_axles: int = 4) -> Port:
     """A variable as a Port; railcosim port names keep their table's prescribed/required flags."""
-    known = _KNOWN_PORTS().get(v.name)
+    known = _KNOWN_PORTS(n_axles).get(v.name)
     pre = bool(known.prescribed) if known is not None else False
     # an input of another FMU with a declared start value keeps it when nothing feeds it
     req = bool(known.required) if known is not None else getattr(v, "start", None) in (None, "")
@@ -249,8 +256,10 @@ class FmuComponent(Component):
         self.parameters = dict(parameters or {})
         self.start = dict(start or {})
         # an input given a start value here (a scenario's start table: numbers, strings, booleans) is fed
+        io = [v for v in self.md.modelVariables if v.causality in ("input", "output")]
+        n_axles = _axles_named(v.name for v in io)
         self.ports = [replace(p, required=False) if p.causality == "input" and p.name in self.start else p
-                      for p in (_port(v) for v in self.md.modelVariables if v.causality in ("input", "output"))]
+                      for p in (_port(v, n_axles) for v in io)]
         self.can_save_state = bool(self.md.coSimulation.canGetAndSetFMUstate)
         self.port_types: dict[str, str] = {v.name: v.type for v in self.md.modelVariables
                                            if v.causality in ("input", "output")}

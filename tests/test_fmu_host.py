@@ -176,6 +176,26 @@ def test_outputs_are_computed_in_initialisation_and_hold_between_steps(fmus, tmp
         v.free()
 
 
+@pytest.mark.parametrize("fmu", list(build.FMU_SCRIPTS))
+def test_every_module_ships_bytecode_that_its_source_validates(fmus, fmu):
+    """Each module of the FMU has hash-checked bytecode (PEP 552: flags 0b11, the source's hash) for this
+    Python, so a host of this version does not compile the package at each instantiation; a host of another
+    version ignores the file by its name."""
+    import importlib.util
+
+    with zipfile.ZipFile(fmus[fmu]) as zf:
+        names = set(zf.namelist())
+        sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+        assert len(sources) > 20  # the private package: models, fmus, pythonfmu's runtime, the slave script
+        for n in sources:
+            pyc = importlib.util.cache_from_source(n)
+            assert pyc in names, n
+            head = zf.read(pyc)[:16]
+            assert head[:4] == importlib.util.MAGIC_NUMBER, n
+            assert int.from_bytes(head[4:8], "little") == 0b11, n  # hash-based, checked
+            assert head[8:16] == importlib.util.source_hash(zf.read(n)), n
+
+
 # --- 2. a host with numpy, scipy and fmpy only -----------------------------------------------------------
 HOST_PACKAGES = ("numpy", "scipy", "fmpy", "lxml", "attrs", "attr")
 """What the bare host's import path holds: numpy and scipy (the FMUs' needs), fmpy and its own needs."""
