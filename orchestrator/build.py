@@ -145,14 +145,15 @@ def _digest(paths: list[Path], extra: str) -> str:
 
 def _package_for(fmu: str, n_axles: int) -> str:
     """The private package name of a build of ``fmu`` from the code as it is now: its digest covers the models,
-    the FMU adapters, the slave script, the parameter files and the structure (``n_axles``)."""
+    the FMU adapters, the slave script, the C wrapper's source, this builder, the parameter files and the
+    structure (``n_axles``)."""
     import pythonfmu
 
     with tempfile.TemporaryDirectory(prefix="railcosim_digest_") as tmpd:
         structure = Path(tmpd) / "structure.json"
         structure.write_text(json.dumps({"n_axles": int(n_axles)}))
         sources = [ROOT / "models", ROOT / "fmus" / "__init__.py", ROOT / "fmus" / "base.py",
-                   ROOT / "fmus" / FMU_SCRIPTS[fmu], PARAMS_DIR, structure]
+                   ROOT / "fmus" / FMU_SCRIPTS[fmu], SHIM_SOURCE, Path(__file__).resolve(), PARAMS_DIR, structure]
         return _package_name(fmu, _digest(sources, f"{_version()} pythonfmu {pythonfmu.__version__}"))
 
 

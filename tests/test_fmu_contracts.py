@@ -291,3 +291,16 @@ def test_a_kept_fmu_folder_never_serves_stale_fmus(fmus, tmp_path):
     ensure_fmus(tmp_path)
     assert all(is_current(tmp_path / f"{n}.fmu", n) for n in fmus)
     assert all((tmp_path / f"{n}.fmu").stat().st_mtime_ns == t for n, t in kept.items())
+
+
+def test_a_changed_c_wrapper_makes_every_fmu_stale(tmp_path, monkeypatch):
+    """The C wrapper is part of every FMU (its linux64 binary): a change of its source alone names another
+    private package, so kept FMUs are built again."""
+    from railcosim.orchestrator import build
+
+    before = {n: build._package_for(n, 4) for n in build.FMU_SCRIPTS}
+    changed = tmp_path / "status_shim.c"
+    changed.write_text(build.SHIM_SOURCE.read_text() + "\n/* changed */\n")
+    monkeypatch.setattr(build, "SHIM_SOURCE", changed)
+    after = {n: build._package_for(n, 4) for n in build.FMU_SCRIPTS}
+    assert all(after[n] != before[n] for n in before)
