@@ -210,7 +210,7 @@ class SubsystemSlave(Fmi2Slave):
     def _refresh_direct(self) -> None:
         """Tell the C wrapper whether the model's arrays are the inputs and outputs now (the step phase, a
         model with ``direct_ports``, no input pending on the checked path), binding them first if the model
-        holds other arrays than those bound (a restored state brings new ones). Run at the end of every
+        holds other arrays than those bound (a model rebuilt, or one that replaced its arrays). Run at the end of every
         call the slave handles (:meth:`_guard`), so inside a call the wrapper forwarded, as binding needs."""
         if self._direct is None:
             return

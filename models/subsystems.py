@@ -144,8 +144,10 @@ class _Base(Component):
     def restore_state(self, state: Any) -> None:
         for k in self._STATE:
             setattr(self, k, _copy(state[k]))
-        self._u = state["_u"].copy()
-        self._y = state["_y"].copy()
+        # into the arrays the component has: whoever holds them (an FMU's C wrapper, see ``direct_ports``)
+        # keeps holding the inputs and outputs, with nothing to bind again after a rollback
+        self._u[...] = state["_u"]
+        self._y[...] = state["_y"]
 
 
 def _rail_index(comp: _Base, n_axles: int, outputs: bool) -> dict[str, np.ndarray]:

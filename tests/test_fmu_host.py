@@ -418,7 +418,7 @@ def test_the_direct_path_gives_what_pythonfmu_path_gives_through_restores_resets
         fmus, tmp_path, monkeypatch):
     """The C wrapper sets inputs and gets outputs itself between steps; the same calls through pythonfmu's
     wrapper and the slave's checked path (an instance with the direct path off) give bitwise the same
-    values: after steps, after a restored state (the model then holds new arrays, bound again), after
+    values: after steps, after a restored state (copied into the model's bound arrays), after
     fmi2Reset (a new slave object), and for two instances sharing one extraction (one wrapper, two bindings).
     An input set on the direct path reads back through the slave (its dicts follow the arrays)."""
     def track_in(k):  # axles moving on, wheel loads varying from step to step
@@ -468,7 +468,7 @@ def test_the_direct_path_gives_what_pythonfmu_path_gives_through_restores_resets
             expected = step(ref, k)
             assert np.array_equal(step(a, k), expected)
             assert np.array_equal(step(b, k), expected)  # the other binding in the same wrapper untouched
-        assert _direct_calls(a) == before + 6  # bound again to the restored model's arrays
+        assert _direct_calls(a) == before + 6  # the restored state served on the direct path
         assert np.any(expected != 0.0)
         for inst in (ref, a):
             assert inst.status(inst.s.reset) == OK
