@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from case_helpers import calls_per_case, fake_fingerprint
 
 from railcosim.models.errors import InputError
 from railcosim.orchestrator.cli import main
@@ -133,14 +134,6 @@ def fake_run_overturning(scenario_path, overrides, case_dir):
     return fake_run(scenario_path, overrides, case_dir)
 
 
-def fake_fingerprint(overrides):
-    return "fake-" + json.dumps(overrides, sort_keys=True), {"overrides": dict(overrides)}
-
-
-def _calls(out: Path) -> dict[str, int]:
-    return {d.name: len(list(d.glob("call-*"))) for d in (out / "cases").iterdir()}
-
-
 @pytest.fixture(scope="module")
 def cluster():
     from distributed import LocalCluster
@@ -176,8 +169,8 @@ def test_cwc_finds_the_known_thresholds_of_a_fake_model(tmp_path, cluster):
     # the criteria of one speed share their runs: 20 m/s (all three) and 40 m/s (ΔP/P0 and Q/P) once
     n160 = sum(rows[160.0, k]["evaluations"] for k in LIMITS) - 2 - 1
     assert rows[160.0, "dP_over_P0_max"]["group_evaluations"] == n160
-    assert set(_calls(tmp_path).values()) == {1}
-    assert res["n_computed"] == len(_calls(tmp_path)) == res["n_cases"]
+    assert set(calls_per_case(tmp_path).values()) == {1}
+    assert res["n_computed"] == len(calls_per_case(tmp_path)) == res["n_cases"]
     with open(tmp_path / "cwc.csv") as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == 6 and table[0]["vehicle_speed_km_h"] == "120.0"
@@ -208,7 +201,7 @@ def test_a_cwc_failed_after_k_calls_is_completed_computing_only_what_is_missing(
     assert any(r["status"] == "failed" for r in err.value.result["curves"])
     again = _cwc(tmp_path / "cut", cluster)
     assert (again["n_reused"], again["n_computed"]) == (done, n_total - done)
-    assert set(_calls(tmp_path / "cut").values()) == {1}  # no case ran twice successfully
+    assert set(calls_per_case(tmp_path / "cut").values()) == {1}  # no case ran twice successfully
     assert again["curves"] == full["curves"]
 
 
@@ -231,13 +224,13 @@ def test_a_killed_cwc_master_is_resumed(tmp_path, cluster):
     assert 7 <= done < full["n_cases"]
     again = _cwc(tmp_path / "cut", cluster)
     assert (again["n_reused"], again["n_computed"]) == (done, full["n_cases"] - done)
-    assert set(_calls(tmp_path / "cut").values()) == {1}
+    assert set(calls_per_case(tmp_path / "cut").values()) == {1}
     assert again["curves"] == full["curves"]
 
 
 def test_a_case_from_another_scenario_is_recomputed(tmp_path, cluster):
     _cwc(tmp_path, cluster, criteria=["dP_over_P0_max"])
-    name = next(iter(_calls(tmp_path)))
+    name = next(iter(calls_per_case(tmp_path)))
     summary_file = tmp_path / "cases" / name / "summary.json"
     s = json.loads(summary_file.read_text())
     s["fingerprint"] = "another scenario"
@@ -364,7 +357,7 @@ def test_wind_angles_set_the_wind_component_and_name_their_cases(tmp_path, clust
     t90 = 0.6 * 7000.0 / 160.0
     assert rows[90.0]["critical_wind_speed_m_s"] == pytest.approx(t90, abs=1e-9)
     assert rows[30.0]["critical_wind_speed_m_s"] == pytest.approx(2 * t90, abs=1e-9)
-    names = list(_calls(tmp_path))
+    names = list(calls_per_case(tmp_path))
     assert all("wind.wind_angle_deg=30" in n for n in names if "angle" in n)
     assert any("angle" not in n for n in names) and any("wind.wind_angle_deg=30" in n for n in names)
 

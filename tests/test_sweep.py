@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from case_helpers import calls_per_case, fake_fingerprint
 
 from railcosim.models.errors import InputError
 from railcosim.orchestrator.sweep import (
@@ -47,15 +48,6 @@ def fake_run_failing(scenario_path, overrides, case_dir):
     return fake_run(scenario_path, overrides, case_dir)
 
 
-def fake_fingerprint(overrides):
-    """A stand-in for the scenario fingerprint of the fake cases (no scenario file behind them)."""
-    return "fake-" + json.dumps(overrides, sort_keys=True), {"overrides": dict(overrides)}
-
-
-def _calls(out_dir: Path) -> dict[str, int]:
-    return {d.name: len(list(d.glob("call-*"))) for d in (out_dir / "cases").iterdir()}
-
-
 @pytest.fixture(scope="module")
 def cluster():
     """One 2-process cluster shared by the restart tests (starting one costs seconds)."""
@@ -71,7 +63,7 @@ def test_sweep_on_its_own_local_cluster(tmp_path):
     out = run_sweep("scen.toml", PARAMS, tmp_path, workers=2,
         run_fn=fake_run, fingerprint=fake_fingerprint, progress=False)
     assert (out["n_cases"], out["n_computed"], out["n_skipped"], out["failed"]) == (14, 14, 0, {})
-    assert _calls(tmp_path) == {case_name({WIND: u, SPEED: v}): 1 for u in range(0, 35, 5) for v in (20, 40)}
+    assert calls_per_case(tmp_path) == {case_name({WIND: u, SPEED: v}): 1 for u in range(0, 35, 5) for v in (20, 40)}
     with open(tmp_path / "sweep.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 14
@@ -107,7 +99,7 @@ def test_failed_case_is_kept_and_a_rerun_computes_only_it(tmp_path, cluster):
     out = run_sweep("scen.toml", PARAMS, tmp_path, scheduler=cluster.scheduler_address,
         run_fn=fake_run, fingerprint=fake_fingerprint, progress=False)
     assert (out["n_computed"], out["n_skipped"], out["failed"]) == (1, 13, {})
-    calls = _calls(tmp_path)
+    calls = calls_per_case(tmp_path)
     assert calls.pop(bad) == 2  # failed once, then recomputed
     assert set(calls.values()) == {1}  # the 13 finished cases were not run again
     assert not (tmp_path / "cases" / bad / "error.json").exists()
@@ -136,7 +128,7 @@ def test_partial_out_dir_is_completed(tmp_path, cluster):
         progress=False,
     )
     assert (out["n_cases"], out["n_computed"], out["n_skipped"]) == (5, 2, 3)
-    assert set(_calls(tmp_path).values()) == {1}
+    assert set(calls_per_case(tmp_path).values()) == {1}
 
 
 @pytest.mark.parametrize(
