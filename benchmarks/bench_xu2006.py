@@ -71,14 +71,12 @@ def main() -> int:
         # in the order fmu, in-process, in-process, fmu (--pairs 2): a drift of the host's speed over the runs
         # (its slow phases last minutes) falls on both modes alike
         walls: dict[str, list[float]] = {"fmu": [], "in-process": []}
-        a = {}
         for k in range(args.pairs):
             for mode in (("fmu", "in-process") if k % 2 == 0 else ("in-process", "fmu")):
                 r = one(f"{mode}, predictive" + (f" ({k + 1})" if args.pairs > 1 else ""), base, mode, out, fmu_dir,
                         f"{mode}-{k}")
                 if r:
                     walls[mode].append(r["wall"])
-                    a = r if mode == "fmu" and not a else a
         if walls["fmu"] and len(walls["fmu"]) == len(walls["in-process"]):
             ratios = [f / i for f, i in zip(walls["fmu"], walls["in-process"])]
             print(f"wall-time ratio fmu / in-process: {sum(walls['fmu']) / sum(walls['in-process']):.3f} (sums of "
@@ -87,8 +85,9 @@ def main() -> int:
         if not args.no_iterated:
             print("-- the paper's iterated scheme on the full track (iqn-ils, tolerance 1e-4)")
             c = one("fmu, iterated, full track", base + ITERATED, "fmu", out, fmu_dir)
-        if a and c:
-            print(f"wall-time ratio iterated full track / predictive (fmu): {c['wall'] / a['wall']:.2f}")
+        if walls["fmu"] and c:
+            mean = sum(walls["fmu"]) / len(walls["fmu"])
+            print(f"wall-time ratio iterated full track / predictive (fmu, mean of its runs): {c['wall'] / mean:.2f}")
         print("-- per macro step, advanced in turns (blocks of 100 steps, medians; set-up excluded)")
         turns(base, out / "fmus")
         print("-- where a predictive macro step goes (ms per step; blocks of 100 steps in turns)")
