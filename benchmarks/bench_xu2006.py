@@ -7,10 +7,11 @@ wall time, real-time factor (simulated / wall), macro steps, mean and max sweeps
   ``--pairs`` times (default 2) in the order fmu, in-process, in-process, fmu, and their wall-time ratio (of
   the sums), against the paper's iterated scheme on the full 2001-station track (the scheme before the
   predictive coupling: end-of-step inputs, iterated Gauss–Seidel with rollback, IQN-ILS) in the same run;
-* per macro step, through the FMUs (with the FMUs' direct path and with it off, and with the numpy reference
+* per macro step, through the FMUs (with the master's compiled sweep, ``orchestrator/fast_sweep.py``, and with
+  its Python sweep, ``RAILCOSIM_MASTER_SWEEP=python``; with the FMUs' direct path off; with the numpy reference
   instead of the compiled kernels, ``RAILCOSIM_KERNELS=numpy``) and in process, advanced in turns;
 * where the time of a predictive macro step goes (track, vehicle, wind, set/get calls, master), through the
-  FMUs and in process;
+  FMUs and in process (the timers wrap the components' methods, which keeps the master to its Python sweep);
 * with ``--all``: each acceleration (none, aitken, iqn-ils, iqn-imvj) and both sweep orders of the iterated
   scheme, in process.
 
@@ -143,11 +144,13 @@ ITERATED = ["vehicle.coupling=iterated", "track.coupling=iterated", "track.windo
 
 
 def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -> None:
-    """Milliseconds per macro step through the FMUs (with the FMUs' direct path, and with it turned off:
-    every set and get through pythonfmu's wrapper) and in process, the executions advancing in turns."""
+    """Milliseconds per macro step through the FMUs (with the master's compiled sweep and with its Python sweep;
+    with the FMUs' direct path turned off: every set and get through pythonfmu's wrapper; with the numpy
+    reference) and in process, the executions advancing in turns."""
     import numpy as np
 
     from railcosim.fmus.base import DIRECT_ENV
+    from railcosim.orchestrator.fast_sweep import SWEEP_ENV
     from railcosim.orchestrator.master import Execution
     from railcosim.orchestrator.runner import build_components, build_system, make_master
     from railcosim.orchestrator.scenario import load_scenario
@@ -156,12 +159,15 @@ def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -
     runs = {}
     from railcosim.models.kernels import KERNELS_ENV
 
-    for label, mode, direct, impl in (("fmu", "fmu", "1", "compiled"), ("fmu, direct path off", "fmu", "0", "compiled"),
-                                      ("fmu, numpy reference", "fmu", "1", "numpy"),
-                                      ("in-process", "in-process", "1", "compiled")):
-        saved = {k: os.environ.get(k) for k in (DIRECT_ENV, KERNELS_ENV)}
+    for label, mode, direct, impl, sweep in (
+            ("fmu", "fmu", "1", "compiled", "compiled"), ("fmu, Python sweep", "fmu", "1", "compiled", "python"),
+            ("fmu, direct path off, Python sweep", "fmu", "0", "compiled", "python"),
+            ("fmu, numpy reference", "fmu", "1", "numpy", "compiled"),
+            ("in-process", "in-process", "1", "compiled", "compiled")):
+        saved = {k: os.environ.get(k) for k in (DIRECT_ENV, KERNELS_ENV, SWEEP_ENV)}
         os.environ[DIRECT_ENV] = direct  # read when an FMU is instantiated (in initialize)
         os.environ[KERNELS_ENV] = impl  # read when a vehicle or track is set up (in initialize)
+        os.environ[SWEEP_ENV] = sweep  # read when the master is set up (in initialize)
         try:
             comps = build_components(scen, mode, fmu_dir)
             ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
@@ -184,7 +190,7 @@ def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -
     med = {m: float(np.median(b)) for m, (_, b) in runs.items()}
     med_cpu = {m: float(np.median(cpu[id(ex)])) for m, (ex, _) in runs.items()}
     ref = np.array(runs["in-process"][1])
-    for label in ("fmu", "fmu, direct path off", "fmu, numpy reference"):
+    for label in ("fmu", "fmu, Python sweep", "fmu, direct path off, Python sweep", "fmu, numpy reference"):
         ratio = float(np.median(np.array(runs[label][1]) / ref))
         say(f"{label:<22} {med[label]:.3f} ms per step, ratio to in-process (paired blocks) {ratio:.3f}, "
             f"real-time factor {1.0 / med[label]:.2f} (CPU time {med_cpu[label]:.3f} ms, RTF {1.0 / med_cpu[label]:.2f})")
@@ -199,7 +205,9 @@ def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -
 def breakdown(sets: list[str], fmu_dir: Path, steps: int = 2000, block: int = 100) -> None:
     """Time per macro step of each component's do_step, of the set and get calls (through the FMUs: the FMI
     calls fmi2SetReal and fmi2GetReal; in process: the array copies) and of the rest (the master's exchange),
-    through the FMUs and in process, the two advancing in turns in blocks."""
+    through the FMUs and in process, the two advancing in turns in blocks. The timers wrap the components'
+    methods: through the FMUs that keeps the master to its Python sweep (the compiled one makes the FMI calls
+    itself, so it has no per-call times)."""
     from railcosim.orchestrator.master import Execution
     from railcosim.orchestrator.runner import build_components, build_system, make_master
     from railcosim.orchestrator.scenario import load_scenario

@@ -71,22 +71,25 @@ def library_name() -> str:
     return f"railcosim_kernels_{source_digest()}.so"
 
 
-def compile_library(dest: Path) -> tuple[Path | None, str]:
-    """Compile the sources into ``dest`` with ``$CC``; ``(path, "")`` or ``(None, why not)``."""
+def compile_library(dest: Path, sources: tuple[Path, ...] | None = None, name: str | None = None
+                    ) -> tuple[Path | None, str]:
+    """Compile the kernel sources (or ``sources``, into the library ``name``) into ``dest`` with ``$CC``;
+    ``(path, "")`` or ``(None, why not)``."""
     if not sys.platform.startswith("linux"):
         return None, f"no kernel build for platform {sys.platform}"
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         return None, f"no C compiler ({cc}; set $CC)"
     dest.mkdir(parents=True, exist_ok=True)
-    out = dest / library_name()
+    out = dest / (name or library_name())
+    paths = [str(p) for p in sources] if sources is not None else [str(CSRC / s) for s in SOURCES]
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=dest)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, *(str(CSRC / s) for s in SOURCES), "-lm"],
+        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, *paths, "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
-            return None, f"compiling the kernels with {cc} failed: {proc.stderr.strip()[:300]}"
+            return None, f"compiling {', '.join(Path(p).name for p in paths)} with {cc} failed: {proc.stderr.strip()[:300]}"
         os.replace(tmp, out)  # atomic: parallel workers may compile at once
     finally:
         if os.path.exists(tmp):

@@ -168,6 +168,11 @@ HOT_CALLS = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
 """The FMI functions of a macro step (the hot path calls them without fmpy's wrapper)."""
 
 
+def _holds_gil(unzip: Path) -> bool:
+    """Whether the FMU's hot calls are made holding the GIL: an FMU built by railcosim (see :func:`_hot_functions`)."""
+    return (unzip / "resources" / "status_shim.txt").is_file()
+
+
 def _hot_functions(slave: FMU2Slave, unzip: Path) -> dict[str, Any]:
     """:data:`HOT_CALLS` of the FMU's binary, as the hot path calls them.
 
@@ -178,7 +183,7 @@ def _hot_functions(slave: FMU2Slave, unzip: Path) -> dict[str, Any]:
     FMU's functions are called as fmpy calls them, the GIL released: such a binary may call the logger from
     a thread of its own while the call waits for it."""
     raw = {f: slave._functions[f] for f in HOT_CALLS}
-    if not (unzip / "resources" / "status_shim.txt").is_file():
+    if not _holds_gil(unzip):
         return raw
     return {f: ctypes.PYFUNCTYPE(fn.restype, *fn.argtypes)(ctypes.cast(fn, ctypes.c_void_p).value)
             for f, fn in raw.items()}
@@ -457,6 +462,7 @@ class FmuComponent(Component):
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_libc.free)
         self._callbacks = cb
         self._raw = _hot_functions(self.slave, Path(self._unzip))
+        self._raw_holds_gil = _holds_gil(Path(self._unzip))  # the compiled sweep calls it so too (fast_sweep)
         # logging on: pythonfmu forwards the slave's log messages (tracebacks on failure) only then
         self._call("instantiate", self.slave.instantiate, False, cb, True)
         self._call("setupExperiment", self.slave.setupExperiment, None, start_time)

@@ -685,6 +685,7 @@ class MasterAlgorithm(ABC):
         self.u = np.empty(0)
         self.extrapolate = bool(extrapolate)
         self._u_prev: np.ndarray | None = None
+        self._fast = None  # the compiled sweep over FMUs (setup)
         self.observed: dict[str, tuple[str, ...]] = {}
         """``{component name: output ports}`` read with the component's connected outputs in the same call
         (one ``fmi2GetReal`` per component and step), for an observer to take from :meth:`last_outputs`
@@ -727,6 +728,9 @@ class MasterAlgorithm(ABC):
         # String signals: the accepted values at t_n, and those the current step's sweep has read
         self.strings: list[str] = [""] * len(system.string_signals)
         self._strings_new: list[str] = list(self.strings)
+        from railcosim.orchestrator import fast_sweep
+
+        self._fast = fast_sweep.build(self)  # the sweep over FMUs in one compiled call, where it applies
 
     initialization_order: Sequence[str] | None = None
     """Component names in the order they are initialized (default: the sweep order). A component reads
@@ -836,11 +840,18 @@ class MasterAlgorithm(ABC):
         comp = sys_.components[i]
         y_all = comp.get_output_values(handle) if handle is not None else np.asarray(comp.get_outputs(names), float)
         self._last[i] = y_all
+        y = self._check_finite(i, y_all, step, t)
+        u[sys_.output_index[i]] = y
+
+    def _check_finite(self, i: int, y_all: np.ndarray, step: int, t: float) -> np.ndarray:
+        """The connected outputs of component ``i`` among the values read ``y_all``; CouplingError if one is not
+        finite."""
+        sys_ = self.system
         m = self._n_connected[i]
         y = y_all if m == y_all.size else y_all[:m]
         # a finite sum means finite values (one reduction); an infinite or NaN one is looked at value by value
         if not math.isfinite(y.sum()) and not np.isfinite(y).all():
-            bad = [f"{sys_.components[i].name}.{p}" for p, v in zip(names, y) if not np.isfinite(v)]
+            bad = [f"{sys_.components[i].name}.{p}" for p, v in zip(self._read_names[i], y) if not np.isfinite(v)]
             raise CouplingError(
                 f"non-finite output {', '.join(bad)} from component {sys_.components[i].name!r} "
                 f"in step {step} (t = {t:.9g} s)",
@@ -850,7 +861,7 @@ class MasterAlgorithm(ABC):
                 component=sys_.components[i].name,
                 signal=bad[0],
             )
-        u[sys_.output_index[i]] = y
+        return y
 
     def _set_inputs(self, i: int, u: np.ndarray, u_start: np.ndarray | None = None) -> None:
         """Give component ``i`` its inputs: the newest values in ``u``, its sampled ones from ``u_start``."""
@@ -879,7 +890,10 @@ class MasterAlgorithm(ABC):
                skip: Sequence[int] = ()) -> None:
         """One Gauss–Seidel sweep in place: each component uses the newest values in ``u``, except its sampled
         inputs, which it reads from ``u_start`` (the interface at ``t_n``); components in ``skip`` are not
-        stepped (their outputs in ``u`` stand)."""
+        stepped (their outputs in ``u`` stand). Over FMUs, one compiled call where it applies
+        (:mod:`railcosim.orchestrator.fast_sweep`: the same calls and values)."""
+        if self._fast is not None and not skip:
+            return self._fast.run(t, self.h, u, u_start, u, step)
         for i, comp in enumerate(self.system.components):
             if i in skip:
                 continue
@@ -912,7 +926,9 @@ class Jacobi(MasterAlgorithm):
         t = self.time(n)
         u_old = self._predict(None)
         u_new = u_old.copy()
-        for i, comp in enumerate(self.system.components):
+        if self._fast is not None:
+            self._fast.run(t, self.h, u_old, self.u, u_new, n + 1)
+        for i, comp in enumerate(self.system.components if self._fast is None else ()):
             self._set_inputs(i, u_old, self.u)  # sampled inputs: the values at t_n, never extrapolated
             comp.do_step(t, self.h)
             self._read_outputs(i, u_new, n + 1, t)

@@ -41,6 +41,7 @@ import numpy as np
 
 from railcosim.models.conventions import SIDES
 from railcosim.models.errors import InputError
+from railcosim.orchestrator import fast_sweep
 from railcosim.orchestrator.results import Recorder, atomic_write_text, to_json
 from railcosim.orchestrator.roles import (
     VEHICLE,
@@ -653,6 +654,7 @@ def _run_claimed(scen: Scenario, claim, *, mode: str, csv: bool, progress: bool,
         failure = f"{failure}; then {wrote}" if failure else wrote
         tb = tb or traceback.format_exc()
     summary["kernels"] = _kernel_notes(comps)
+    summary.setdefault("coupling", {})["sweep"] = fast_sweep.describe(master)  # the master's sweep: compiled or Python, and why
     if bounds.notes:
         summary["bounds_exceeded"] = bounds.notes
     if terminate_error:

@@ -399,13 +399,15 @@ print(json.dumps({{"ok": ok, "time_ns": st.current_time, "error": st.state == Co
 
 
 @pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel", "gauss-seidel-iterative"])
-def test_every_master_ends_at_the_terminating_step(stopper, algorithm):
+def test_every_master_ends_at_the_terminating_step(stopper, algorithm, sweep, monkeypatch):
     """Through railcosim's master directly: a loop stopper.x_out → b.x_in, b.x_out → stopper.x_in (feedback, so
     the iterated master saves, restores and sweeps again); the run of 100 steps ends after 50 with the stop kept
     and every accepted step observed, whatever the algorithm, and a further step is refused."""
+    from railcosim.orchestrator.fast_sweep import SWEEP_ENV
     from railcosim.orchestrator.fmu_component import FmuComponent
     from railcosim.orchestrator.master import ComponentTerminated, Execution, System, make_algorithm
 
+    monkeypatch.setenv(SWEEP_ENV, sweep)
     a = FmuComponent("a", stopper, parameters={"stop_at_s": STOP_AT_S})
     b = FmuComponent("b", stopper, parameters={"stop_at_s": 1.0})
     seen: list[int] = []
@@ -413,6 +415,7 @@ def test_every_master_ends_at_the_terminating_step(stopper, algorithm):
     ex = Execution(system, make_algorithm(algorithm), H, observers=[lambda n, t, st: seen.append(n)])
     try:
         assert ex.run(100) == 50
+        assert (ex.algorithm._fast is not None) == (sweep == "compiled")
         assert ex.n == 50 and ex.time == pytest.approx(STOP_AT_S)
         assert isinstance(ex.termination, ComponentTerminated) and ex.termination.component == "a"
         assert ex.termination.step == 51 and seen == list(range(51))
@@ -437,6 +440,23 @@ def test_an_fmu_failing_in_a_step_is_a_failure_with_its_status_and_log(stopper, 
     assert Results.load(tmp_path / "out" / "results.npz").time_s[-1] == pytest.approx(0.02)
 
 
+@pytest.fixture(params=["compiled", "python"])
+def sweep(request) -> str:
+    """The master's sweep over the FMUs: compiled (the default) or its Python reference (fast_sweep)."""
+    return request.param
+
+
+def _sweep_env(sweep: str, env: dict[str, str] | None = None) -> dict[str, str]:
+    from railcosim.orchestrator.fast_sweep import SWEEP_ENV
+
+    return {**(env or {}), SWEEP_ENV: sweep}
+
+
+def _check_sweep(summary: dict, sweep: str) -> None:
+    assert summary["coupling"]["sweep"] == "compiled" if sweep == "compiled" else (
+        summary["coupling"]["sweep"].startswith("Python"))
+
+
 def _status_case(tmp: Path, fmu: Path, status: int, quiet: int = 0) -> Path:
     scen = tmp / f"status{status}_{quiet}.toml"
     scen.write_text(f"""
@@ -458,16 +478,17 @@ quiet = {quiet}
 
 
 @pytest.mark.parametrize("quiet", [0, 1])
-def test_an_fmu_returning_fmi2warning_is_logged_once_and_counted(status_fmu, tmp_path, quiet):
+def test_an_fmu_returning_fmi2warning_is_logged_once_and_counted(status_fmu, tmp_path, quiet, sweep):
     """rc_status returns fmi2Warning in every step from 20 ms (30 steps, 0.02 .. 0.049 s), logging a warning
     message (``quiet = 0``) or nothing (``quiet = 1``). The run goes on to its end (exit 0, status ok, every step
     taken); the warning reaches stderr once and summary.json with its count and times: as the FMU's logged
     message, or as the call's status where it logged none."""
     proc = _cli("run", str(_status_case(tmp_path, status_fmu, 1, quiet)), "--out", str(tmp_path / "out"), "--quiet",
-                "--no-report", "--allow-unassessed")
+                "--no-report", "--allow-unassessed", env=_sweep_env(sweep))
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "ok"
+    _check_sweep(summary, sweep)
     (w,) = summary["warnings"]
     assert w["component"] == "s" and w["status"] == "fmi2Warning" and w["count"] == 30
     assert w["first_time_s"] == pytest.approx(0.02) and w["last_time_s"] == pytest.approx(0.049)
@@ -483,34 +504,38 @@ def test_an_fmu_returning_fmi2warning_is_logged_once_and_counted(status_fmu, tmp
     np.testing.assert_allclose(res.channels["t_out"], res.time_s, rtol=0, atol=1e-15)
 
 
-def test_an_fmu_returning_fmi2error_fails_the_run_with_its_status_and_message(status_fmu, tmp_path):
+def test_an_fmu_returning_fmi2error_fails_the_run_with_its_status_and_message(status_fmu, tmp_path, sweep):
     proc = _cli("run", str(_status_case(tmp_path, status_fmu, 3)), "--out", str(tmp_path / "out"), "--quiet",
-                "--no-report", "--allow-unassessed")
+                "--no-report", "--allow-unassessed", env=_sweep_env(sweep))
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "doStep at t = 0.02 s (h = 0.001 s) failed: fmi2DoStep returned fmi2Error" in proc.stderr
     assert "[fmi2Error] rc_status: step from t = 0.02 s: sensor failed, cannot step" in proc.stderr
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "failed" and "fmi2Error" in summary["error"]
+    _check_sweep(summary, sweep)
     assert Results.load(tmp_path / "out" / "results.npz").time_s[-1] == pytest.approx(0.02)
 
 
 @pytest.mark.parametrize("status, freed", [(3, True), (4, False)])
-def test_an_fmu_that_failed_is_freed_unless_fatal(status_fmu, tmp_path, status, freed):
+def test_an_fmu_that_failed_is_freed_unless_fatal(status_fmu, tmp_path, status, freed, sweep):
     """FMI 2.0 §2.1.3: after fmi2Error the instance may only be reset or freed, and railcosim frees it (no
     fmi2Terminate); after fmi2Fatal no call is allowed at all, and none is made. rc_status lists the instances
     its fmi2FreeInstance freed in $RC_STATUS_FREED."""
     note = tmp_path / "freed.txt"
     proc = _cli("run", str(_status_case(tmp_path, status_fmu, status)), "--out", str(tmp_path / "out"), "--quiet",
-                "--no-report", env={"RC_STATUS_FREED": str(note)})
+                "--no-report", env=_sweep_env(sweep, {"RC_STATUS_FREED": str(note)}))
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert f"fmi2DoStep returned {'fmi2Error' if status == 3 else 'fmi2Fatal'}" in proc.stderr
     assert (note.read_text().split() if note.exists() else []) == (["s"] if freed else [])
 
 
-def test_a_warning_logged_by_a_pythonfmu_slave_reaches_the_summary(stopper, tmp_path):
+def test_a_warning_logged_by_a_pythonfmu_slave_reaches_the_summary(stopper, tmp_path, sweep, monkeypatch):
     """A message the stopper logs with status fmi2Warning (its call returns fmi2OK) is a warning too."""
+    from railcosim.orchestrator.fast_sweep import SWEEP_ENV
     from railcosim.orchestrator.fmu_component import FmuComponent
     from railcosim.orchestrator.master import Execution, System, make_algorithm
+
+    monkeypatch.setenv(SWEEP_ENV, sweep)
 
     a = FmuComponent("a", stopper, parameters={"stop_at_s": 1.0, "warn_at_s": 0.003})
     ex = Execution(System([a], [], {"a.x_in": 2.0}), make_algorithm("jacobi"), H)
@@ -521,3 +546,31 @@ def test_a_warning_logged_by_a_pythonfmu_slave_reaches_the_summary(stopper, tmp_
     assert [(w["function"], w["message"], w["first_time_s"]) for w in a.warnings] == [
         ("logger", "sensor reading clipped at t = 0.003 s", 0.003), ("logger", "sensor reading clipped at t = 0.004 s",
                                                                      0.004)]
+
+
+def test_a_non_finite_output_ends_the_step_with_the_same_error_in_either_sweep(stopper, monkeypatch):
+    """The stopper passes its input on: given NaN, its output x_out is NaN, and the master refuses it
+    (CouplingError naming the signal and the step), the compiled sweep as the Python one."""
+    from railcosim.orchestrator.fast_sweep import SWEEP_ENV
+    from railcosim.orchestrator.fmu_component import FmuComponent
+    from railcosim.orchestrator.master import CouplingError, Execution, System, make_algorithm
+
+    got = []
+    for sweep in ("compiled", "python"):
+        monkeypatch.setenv(SWEEP_ENV, sweep)
+        a = FmuComponent("a", stopper, parameters={"stop_at_s": 1.0})
+        b = FmuComponent("b", stopper, parameters={"stop_at_s": 1.0})
+        ex = Execution(System([a, b], [("a.x_out", "b.x_in")], {"a.x_in": 1.0}), make_algorithm("gauss-seidel"), H)
+        try:
+            ex.run(2)
+            assert (ex.algorithm._fast is not None) == (sweep == "compiled")
+            a.set_inputs({"x_in": float("nan")})  # what a's next step passes on
+            with pytest.raises(CouplingError) as err:
+                ex.step()
+            got.append((str(err.value), err.value.signal, err.value.step, ex.last_outputs("a")[1].copy()))
+        finally:
+            ex.terminate()
+    (ma, sa, na, la), (mb, sb, nb, lb) = got
+    assert ma == mb and sa == sb == "a.x_out" and na == nb == 3
+    assert "non-finite output a.x_out from component 'a' in step 3" in ma
+    assert np.isnan(la).all() and np.isnan(lb).all()
