@@ -170,6 +170,7 @@ class CompiledSweep:
         s.comps, s.n_comp = ctypes.addressof(arr), n
         self._s = s
         self._arg = ctypes.addressof(s)
+        self._known: list[tuple[np.ndarray, int]] = []
         shimmed = all(getattr(c, "_raw_holds_gil", False) for c in self.comps)
         proto = (ctypes.PYFUNCTYPE if shimmed else ctypes.CFUNCTYPE)(ctypes.c_int, ctypes.c_void_p)
         self._fn = proto(ctypes.cast(lib.railcosim_fmi_sweep, _P).value)
@@ -178,10 +179,10 @@ class CompiledSweep:
             step: int) -> None:
         """One sweep from ``t`` by ``h``: inputs from ``u_in`` (the sampled ones from ``u_start``, when given),
         outputs into ``u_out`` (arrays of the interface, float64, contiguous)."""
-        s, comps = self._s, self.comps
+        s, comps, addr = self._s, self.comps, self._address
         s.t, s.h = t, h
-        s.u_in, s.u_out = u_in.ctypes.data, u_out.ctypes.data
-        s.u_start = None if u_start is None else u_start.ctypes.data
+        s.u_in, s.u_out = addr(u_in), addr(u_out)
+        s.u_start = None if u_start is None else addr(u_start)
         s.at_comp, s.at_phase = 0, 0
         marks = []
         for c in comps:
@@ -210,6 +211,23 @@ class CompiledSweep:
             marks[i] = c._n_logged
             s.at_phase = phase + 1
         self._take_last(len(comps))
+
+    def _address(self, a: np.ndarray) -> int:
+        """The data address of ``a``, a contiguous float64 array (the last three arrays' addresses kept: a
+        step's interface vector is the next step's start, so most are known)."""
+        known = self._known
+        for k in range(len(known)):
+            if known[k][0] is a:
+                return known[k][1]
+        if not (a.dtype == np.float64 and a.flags.c_contiguous):
+            raise ValueError("the compiled sweep needs contiguous float64 interface arrays")
+        try:
+            address = ctypes.addressof(ctypes.c_char.from_buffer(a))  # cheaper than a.ctypes.data
+        except (TypeError, ValueError):  # a read-only array
+            address = a.ctypes.data
+        known.insert(0, (a, address))
+        del known[3:]
+        return address
 
     def _take_last(self, upto: int) -> None:
         """The master's last read outputs of components ``0..upto-1`` (copies, as the Python path keeps them)."""
