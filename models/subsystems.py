@@ -473,10 +473,10 @@ class VehicleSubsystem(_Base):
     def _advance_compiled(self, kernel, t_out: float) -> None:
         """:meth:`_advance_predictive` and the outputs of :meth:`do_step` by the compiled kernel (the same
         iteration on the same state buffer)."""
-        from .hht import ConvergenceError
-
         it = kernel.step(t_out)
         if it < 0:
+            from .hht import ConvergenceError
+
             n = int(self.values["newton_max_iterations"])
             cx, cf = kernel.diag
             raise ConvergenceError(f"{self.name}: predictive contact Newton did not converge in {n} chord "
