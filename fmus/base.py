@@ -110,6 +110,9 @@ TIME_TOLERANCE = 1.0e-9
 FMU's time: the sum of n steps h differs from n·h by rounding only (about n·1e-16·t)."""
 
 
+_INF = math.inf  # a module global: one lookup fewer on the hot path (do_step)
+
+
 DIRECT_ENV = "RAILCOSIM_FMU_DIRECT"
 """Environment variable: ``0`` when an instance is created turns the direct path off for it (every set and
 get then goes through pythonfmu's wrapper, as on a platform without the C wrapper); to compare, or to rule the
@@ -224,6 +227,12 @@ class SubsystemSlave(Fmi2Slave):
         self._stiff = [b for b, n in enumerate(self._stamp_names) if self._ports_by_name[n].stiff]
         self._stiff_mask = np.array([self._ports_by_name[n].stiff for n in self._stamp_names], dtype=bool)
         self._stiff_flags = self._stiff_mask.tolist()
+        # the hot path (_advance) reads the stamps the stiff blocks' first: positions, flags, counts
+        order = [b for b, stiff in enumerate(self._stiff_flags) if stiff] + [
+            b for b, stiff in enumerate(self._stiff_flags) if not stiff]
+        self._stamp_in_stiff_first = self._stamp_in[np.array(order, dtype=np.intp)]
+        self._stiff_first_flags = [self._stiff_flags[b] for b in order]
+        self._n_stamps, self._n_stiff = len(order), len(self._stiff)
         self._received: np.ndarray | None = None  # the inputs received at the last doStep (or initialisation)
         self._inputs_set = False  # an input was set before fmi2ExitInitializationMode
         self._deferred = False  # no input was: initialise again at the first doStep, from its inputs
@@ -533,8 +542,11 @@ class SubsystemSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         comp, t = self._component, self._time
+        # (current_time == t, t finite) is the common case of |current_time − t| <= tolerance, told in fewer
+        # operations: that test itself follows when it does not hold (t − t is NaN for an infinite t)
         if (self._phase == "step" and not self._dict_newer and getattr(comp, "direct_ports", False)
-                and abs(current_time - t) <= TIME_TOLERANCE * max(1.0, abs(t)) and 0.0 < step_size < math.inf):
+                and (current_time == t and t - t == 0.0 or abs(current_time - t) <= TIME_TOLERANCE * max(1.0, abs(t)))
+                and 0.0 < step_size < _INF):
             # the step between steps, its inputs in the model's array already: what _checked_step checks and
             # does in this case, in fewer operations (a macro step's own cost through the FMU)
             try:
@@ -591,22 +603,30 @@ class SubsystemSlave(Fmi2Slave):
         comp = self._component
         u = comp._u
         received = None
-        if self._stamp_in.size and comp.input_time == "start":
-            tol = TIME_TOLERANCE * max(1.0, abs(t))
-            # every block of t, or unconnected and not stiff (a Jacobi master): nothing to do, in plain floats
-            for s, stiff in zip(u.take(self._stamp_in).tolist(), self._stiff_flags):
-                if (s == TIME_STAMP_UNSET_S and stiff) or (s != TIME_STAMP_UNSET_S and abs(s - t) > tol):
-                    received = self._align_blocks(t, h, tol)
-                    break
+        n = self._n_stamps
+        if n and comp.input_time == "start":
+            # every block within the tolerance of t, or unconnected and not stiff: nothing to do (the loop below,
+            # in plain floats, is the whole rule); told first by counts in the common case (a Jacobi master, the
+            # senders' times those of this FMU): every stamp exactly t, or unset and not that of a stiff block
+            stamps = u[self._stamp_in_stiff_first].tolist()
+            unset = TIME_STAMP_UNSET_S
+            n_t = stamps.count(t)
+            if t == unset or (n_t != n and (n_t + stamps.count(unset) != n or unset in stamps[:self._n_stiff])):
+                tol = TIME_TOLERANCE * max(1.0, abs(t))
+                for s, stiff in zip(stamps, self._stiff_first_flags):
+                    if (s == unset and stiff) or (s != unset and abs(s - t) > tol):
+                        received = self._align_blocks(t, h, tol)  # (whichever stamp tells it: all blocks)
+                        break
         if self._deferred:
             self._initialize_again(t)
         comp.do_step(t, h)
         if received is not None:
             u[...] = received  # the inputs as the master set them (it may read them back)
-        if self._received is None:
+        kept = self._received
+        if kept is None:
             self._received = u.copy()
         else:
-            np.copyto(self._received, u)
+            kept[...] = u  # np.copyto's copy, in less time
 
     def _align_blocks(self, t: float, h: float, tol: float) -> np.ndarray | None:
         """The blocks of another time than ``t`` (:meth:`_advance`): a stiff block never stamped is checked
