@@ -149,6 +149,10 @@ def load_coefficients(path: str | Path | None = None) -> AeroCoefficients:
     )
 
 
+_REAL = (float, int)
+"""Types :meth:`AeroModel.forces` takes its scalar path for (numpy's float64 is a float)."""
+
+
 class AeroModel:
     """Quasi-steady aerodynamic loads on the car body (Eqs. 13, 16, 17 with unit admittance).
 
@@ -219,7 +223,8 @@ class AeroModel:
         side_force_N, lift_force_N, roll_moment_Nm
             Toward +z (leeward); upward; overturning toward leeward.
         """
-        if all(isinstance(a, (float, int)) for a in (u, w, mean_speed, vehicle_speed)):
+        if (isinstance(u, _REAL) and isinstance(w, _REAL) and isinstance(mean_speed, _REAL)
+                and isinstance(vehicle_speed, _REAL)):
             return self._forces_scalar(float(u), float(w), float(mean_speed), float(vehicle_speed))
         ubar = np.asarray(mean_speed, dtype=float)
         vr, yaw = self.relative_wind(ubar, vehicle_speed)

@@ -79,7 +79,11 @@ def _stamping_outputs(fn):
     @functools.wraps(fn)
     def run(self, *args, **kwargs):
         fn(self, *args, **kwargs)
-        self._y[self._o_time] = self.t
+        one = self._o_time_one
+        if one is not None:  # one stamp (the wind's): a scalar store, not a fancy-indexed one
+            self._y[one] = self.t
+        else:
+            self._y[self._o_time] = self.t
 
     run._stamps_outputs = True
     return run
@@ -96,6 +100,9 @@ def _copy(value: Any) -> Any:
 class _Base(Component):
     SPECS: Sequence = ()
     SETTINGS: Sequence[Setting] = ()
+    _o_time_one: int | None = None
+    """The output time stamp's position when the outputs carry exactly one (the wind's), else None
+    (:func:`_stamping_outputs`)."""
     direct_ports = True
     """The inputs and outputs are the float arrays ``_u`` and ``_y`` (positions ``_in_pos``, ``_out_pos``),
     set and read without side effects: an FMU's C wrapper may set and get them directly between steps
@@ -128,6 +135,7 @@ class _Base(Component):
         self._u = np.array([p.start for p in ins], dtype=float)
         self._y = np.array([p.start for p in outs], dtype=float)
         self._o_time = np.array([i for i, p in enumerate(outs) if p.time_stamp], dtype=np.intp)
+        self._o_time_one = int(self._o_time[0]) if self._o_time.size == 1 else None
 
     def make_ports(self) -> list:
         raise NotImplementedError
@@ -1049,6 +1057,8 @@ class WindSubsystem(_Base):
         self._i_x, self._i_vx = self._in_pos["x_carbody"], self._in_pos["vx_carbody"]
         self._o_loads = self.output_index(["aero_side_force", "aero_lift_force", "aero_roll_moment", "wind_u",
                                            "wind_w"])
+        self._o_loads_at = tuple(self._o_loads.tolist())  # the same positions, for scalar stores (_update)
+        self._ramp_s = float(v["ramp_time_s"])
         self._interval = float(v["load_interval_s"])
         self._held = None  # (interval index, loads at its start, at its end) with load_interval_s > 0
 
@@ -1062,7 +1072,8 @@ class WindSubsystem(_Base):
         motion), linearly interpolated."""
         T = self._interval
         if T <= 0.0:
-            self._y[self._o_loads] = self._loads(t, dt)
+            y, (i0, i1, i2, i3, i4) = self._y, self._o_loads_at
+            y[i0], y[i1], y[i2], y[i3], y[i4] = self._loads(t, dt)
             return
         k = math.floor((t - self.t0) / T + 1e-9)
         ta = self.t0 + k * T
@@ -1080,8 +1091,9 @@ class WindSubsystem(_Base):
 
     def _loads(self, t: float, dt: float) -> tuple[float, ...]:
         """(side force, lift, roll moment, u, w) at time ``t``, the position input being its value ``dt`` earlier."""
-        vx = float(self._u[self._i_vx])
-        x = float(self._u[self._i_x]) + vx * dt
+        u_in = self._u
+        vx = u_in.item(self._i_vx)  # float(u_in[i]), in less time
+        x = u_in.item(self._i_x) + vx * dt
         if self._ground is not None:
             self._follow_heading(x)
         u = w = 0.0
@@ -1119,7 +1131,7 @@ class WindSubsystem(_Base):
 
     def ramp_factor(self, t: float) -> float:
         """Load factor at time ``t``: 0.5·(1 − cos(π (t − t0)/T)) during the ramp of length T, then 1."""
-        T = float(self.values["ramp_time_s"])
+        T = self._ramp_s  # ramp_time_s, read at setup
         tau = t - self.t0
         if T <= 0.0 or tau >= T:
             return 1.0

@@ -46,6 +46,7 @@ factorises the Hermitian matrices ``S⁰(ω_l)``. At β = 90° the phase is zero
 
 from __future__ import annotations
 
+import functools
 import math
 from bisect import bisect_right
 from collections.abc import Callable, Mapping, Sequence
@@ -319,8 +320,15 @@ def _fft_sum(b: np.ndarray, grid: WindGrid) -> np.ndarray:
     full = np.zeros((b.shape[0], m), dtype=complex)
     full[:, : grid.n_freq] = b
     v = ifft(full, axis=1, overwrite_x=True, workers=1)[:, : grid.n_times]
-    shift = np.exp(1j * math.pi * np.arange(grid.n_times) / m)
-    return m * np.real(v * shift[None, :])
+    return m * np.real(v * _fft_shift(grid.n_times, m)[None, :])
+
+
+@functools.lru_cache(maxsize=8)
+def _fft_shift(n_times: int, m: int) -> np.ndarray:
+    """e^{iπp/M}, p < n_times, of :func:`_fft_sum` (computed once per grid; read-only)."""
+    shift = np.exp(1j * math.pi * np.arange(n_times) / m)
+    shift.flags.writeable = False
+    return shift
 
 
 def draw_phases(seed: int, n_points: int, n_freq: int) -> dict[str, np.ndarray]:
@@ -380,7 +388,9 @@ class WindField:
         self._uniform = self._nx > 1 and bool(np.ptp(dxs) <= 1e-9 * max(abs(dxs[0]), 1.0))
         self._dx = float(dxs[0]) if self._nx > 1 else 1.0
         self._t_end = float(self.time_s[-1])
+        self._t_lo, self._t_hi = self._t0 - 1e-9, self._t_end + 1e-9
         self._x_lo, self._x_hi = self._xlist[0] - 1e-9, self._xlist[-1] + 1e-9
+        self._corners: tuple | None = None  # (i, k, the 8 values around it) of the last scalar sample
 
     @property
     def t_end(self) -> float:
@@ -400,6 +410,52 @@ class WindField:
         i = min(max(bisect_right(self._xlist, x) - 1, 0), self._nx - 2)
         return i, (x - self._xlist[i]) / (self._xlist[i + 1] - self._xlist[i])
 
+    def _sample_scalar(self, t: float, x: float) -> tuple[float, float]:
+        """:meth:`sample` at one instant, ``t`` and ``x`` floats: in plain floats (the same double arithmetic as
+        on numpy scalars, in less time), the grid values around the last cell sampled kept for the next sample
+        in it (a car body at 1 ms steps stays 20 steps in a 50 Hz cell)."""
+        if not (self._t_lo <= t <= self._t_hi and self._x_lo <= x <= self._x_hi):
+            raise ValueError(
+                f"wind field sampled at t = {t:.3f} s, x = {x:.3f} m, outside "
+                f"t = {self._t0}..{self.t_end} s, x = {self._xlist[0]}..{self._xlist[-1]} m"
+            )
+        # the cell: _index_x written out, math.floor's int clipped to the grid (min(max(i, 0), n − 2))
+        nx, nt = self._nx, self._nt
+        if self._uniform:  # (never with one point)
+            s = (x - self._xlist[0]) / self._dx
+            i = math.floor(s)
+            if i < 0:
+                i = 0
+            elif i > nx - 2:
+                i = nx - 2
+            a = s - i
+        elif nx == 1:
+            i, a = 0, 0.0
+        else:
+            xl = self._xlist
+            i = min(max(bisect_right(xl, x) - 1, 0), nx - 2)
+            a = (x - xl[i]) / (xl[i + 1] - xl[i])
+        s = (t - self._t0) / self._dt
+        if nt > 1:
+            k = math.floor(s)
+            if k < 0:
+                k = 0
+            elif k > nt - 2:
+                k = nt - 2
+            b = s - k
+        else:
+            k, b = 0, 0.0
+        c = self._corners
+        if c is None or c[0] != i or c[1] != k:
+            i1, k1 = min(i + 1, nx - 1), min(k + 1, nt - 1)
+            g = self._uw.item
+            c = self._corners = (i, k, g(0, i, k), g(0, i, k1), g(0, i1, k), g(0, i1, k1),
+                                 g(1, i, k), g(1, i, k1), g(1, i1, k), g(1, i1, k1))
+        _, _, u00, u01, u10, u11, w00, w01, w10, w11 = c
+        a1, b1 = 1 - a, 1 - b
+        return (a1 * (b1 * u00 + b * u01) + a * (b1 * u10 + b * u11),
+                a1 * (b1 * w00 + b * w01) + a * (b1 * w10 + b * w11))
+
     def sample(self, t, x):
         """Turbulence seen by the car body at time ``t`` [s] and position ``x`` [m] (frozen turbulence).
 
@@ -417,25 +473,7 @@ class WindField:
             If ``(t, x)`` is outside the simulated grid.
         """
         if type(t) in _SCALARS and type(x) in _SCALARS or np.ndim(t) == 0 and np.ndim(x) == 0:
-            t = float(t)
-            x = float(x)
-            if not (self._t0 - 1e-9 <= t <= self._t_end + 1e-9 and self._x_lo <= x <= self._x_hi):
-                raise ValueError(
-                    f"wind field sampled at t = {t:.3f} s, x = {x:.3f} m, outside "
-                    f"t = {self._t0}..{self.t_end} s, x = {self._xlist[0]}..{self._xlist[-1]} m"
-                )
-            i, a = self._index_x(x)
-            s = (t - self._t0) / self._dt
-            k = min(max(int(math.floor(s)), 0), self._nt - 2) if self._nt > 1 else 0
-            b = s - k if self._nt > 1 else 0.0
-            i1 = min(i + 1, self._nx - 1)
-            k1 = min(k + 1, self._nt - 1)
-            g = self._uw.item  # plain floats: the same double arithmetic as on numpy scalars, in less time
-            out = []
-            for c in (0, 1):
-                v00, v01, v10, v11 = g(c, i, k), g(c, i, k1), g(c, i1, k), g(c, i1, k1)
-                out.append((1 - a) * ((1 - b) * v00 + b * v01) + a * ((1 - b) * v10 + b * v11))
-            return out[0], out[1]
+            return self._sample_scalar(float(t), float(x))
         t, x = np.broadcast_arrays(np.asarray(t, dtype=float), np.asarray(x, dtype=float))
         if (
             np.any(t < self._t0 - 1e-9)
@@ -530,29 +568,41 @@ class LazyWindField(WindField):
         n = self._nx
         self._b = np.empty((2, n, grid.n_freq), dtype=complex)  # B_j(ω_l) of the rows the recursion passed
         self._y: list[np.ndarray | None] = [None, None]
+        self._steps: list[tuple | None] = [None, None]  # per component (dx, ρ, √(1 − |ρ|²)) of the last row distance
         self._front = 0  # rows of the recursion done
         self._uw = np.zeros((2, n, self._nt))
         self._lo = self._hi = -1  # rows lo..hi have their time histories
         self._xa, self._xb = math.inf, -math.inf  # x in [xa, xb] needs no new row
 
+    _CHUNK = 64
+    """Rows whose phases :meth:`_recurse_to` draws at once, at most (the temporary arrays' size), 1."""
+
     def _recurse_to(self, j: int) -> None:
-        """B of rows ``_front..j`` by the recursion of :func:`_combine_markov`."""
-        xs = self._xlist
-        for c in (0, 1):
-            rng, k, factor, y = self._rng[c], self._k[c], self._factor[c], self._y[c]
-            for r in range(self._front, j + 1):
-                e = np.exp(1j * rng.uniform(0.0, 2.0 * math.pi, self._grid.n_freq))
-                if r == 0:
-                    y = e.copy()
-                else:
-                    dx = xs[r] - xs[r - 1]
-                    mag = np.exp(-k * dx)
-                    rho = mag * np.exp(-1j * self._omega * (self._lag * dx)) if self._lag else mag
-                    y = rho * y + np.sqrt(1.0 - mag * mag) * e
-                self._b[c, r] = y
-                self._b[c, r] *= factor
-            self._y[c] = y
-        self._front = max(self._front, j + 1)
+        """B of rows ``_front..j`` by the recursion of :func:`_combine_markov`, in its operations: the phases of
+        up to :attr:`_CHUNK` rows drawn and turned into ``e^{iφ}`` at once (a stream's draws of ``(n, N)`` are its
+        draws of ``n`` rows of ``N``, per component stream in the same order), the recursion's factors of a row
+        distance kept for the next rows at that distance (every row of a uniform grid), the rows' scaling at once."""
+        xs, n_freq = self._xlist, self._grid.n_freq
+        for a in range(self._front, j + 1, self._CHUNK):
+            z = min(j, a + self._CHUNK - 1)  # rows a..z
+            for c in (0, 1):
+                rng, k, y, step = self._rng[c], self._k[c], self._y[c], self._steps[c]
+                e = np.exp(1j * rng.uniform(0.0, 2.0 * math.pi, (z + 1 - a, n_freq)))
+                b = self._b[c]
+                for r in range(a, z + 1):
+                    if r == 0:
+                        y = e[0].copy()
+                    else:
+                        dx = xs[r] - xs[r - 1]
+                        if step is None or step[0] != dx:
+                            mag = np.exp(-k * dx)
+                            rho = mag * np.exp(-1j * self._omega * (self._lag * dx)) if self._lag else mag
+                            step = (dx, rho, np.sqrt(1.0 - mag * mag))
+                        y = step[1] * y + step[2] * e[r - a]
+                    b[r] = y
+                b[a : z + 1] *= self._factor[c]
+                self._y[c], self._steps[c] = y, step
+            self._front = z + 1
 
     def _cover(self, i_lo: int, i_hi: int) -> None:
         """Time histories of rows ``i_lo..i_hi`` (clipped to the grid), and :attr:`_xa`, :attr:`_xb` updated."""
@@ -585,6 +635,8 @@ class LazyWindField(WindField):
             if not (self._xa <= xf <= self._xb) and self.covers(self._t0, xf):
                 i = self._row(xf)
                 self._cover(i, i + 1)
+            if type(t) in _SCALARS or np.ndim(t) == 0:  # WindField.sample's scalar path, x scalar already
+                return self._sample_scalar(float(t), xf)
         else:
             xa = np.asarray(x, dtype=float)
             if xa.size and np.all(np.isfinite(xa)):

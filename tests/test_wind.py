@@ -289,6 +289,33 @@ def test_oblique_wind_cross_spectrum_has_the_taylor_lag(small):
 
 
 @pytest.mark.parametrize("angle", [90.0, 60.0])
+@pytest.mark.parametrize("points", ["uniform", "scattered"])
+def test_lazy_rows_are_the_whole_fields_bit_for_bit(params, angle, points):
+    """The lazy field's recursion (phases drawn for many rows at once, in chunks, the factors of a row distance
+    kept) and its time histories are those of the whole field computed at once, to the last bit: computed all at
+    once (more rows than a chunk) and a few rows at a time, on a uniform grid and on scattered points."""
+    from railcosim.models.wind import LazyWindField, _combine_markov
+
+    p = dict(params.values)
+    p.update(wind_duration_s=20.0, wind_frequency_count_1=1024.0)
+    n = LazyWindField._CHUNK + 30
+    x = wind_points(p)[:n] if points == "uniform" else np.sort(np.random.default_rng(3).uniform(0.0, 500.0, n))
+    whole = simulate_wind_field(UBAR, x, None, None, 7, p, wind_angle_deg=angle)
+    at_once = simulate_wind_field(UBAR, x, None, None, 7, p, wind_angle_deg=angle, lazy=True)
+    at_once._cover(0, n - 1)
+    by_rows = simulate_wind_field(UBAR, x, None, None, 7, p, wind_angle_deg=angle, lazy=True)
+    for i in range(0, n, 5):
+        by_rows._cover(i, i)
+    grid = make_grid(20.0, p["wind_sample_rate_Hz"], p["wind_cutoff_frequency_Hz"], 1024)
+    phases = draw_phases(7, n, grid.n_freq)
+    for c, comp in enumerate(("u", "w")):
+        b = _combine_markov(comp, grid, x, UBAR, p, phases[comp], None, angle)
+        assert np.array_equal(at_once._b[c], b) and np.array_equal(by_rows._b[c], b)
+    for lazy in (at_once, by_rows):
+        assert np.array_equal(lazy.u_m_s, whole.u_m_s) and np.array_equal(lazy.w_m_s, whole.w_m_s)
+
+
+@pytest.mark.parametrize("angle", [90.0, 60.0])
 def test_lazy_field_equals_the_whole_field(params, angle):
     """The field computed row by row as it is sampled (the run's default) against the whole field computed
     at once (the reference): the same values at every point, sampled forwards, backwards and as arrays, and
