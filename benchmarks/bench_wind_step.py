@@ -66,7 +66,7 @@ def _start(cls, values):
 def run(variant: str, classes: dict, steps: int, block: int) -> None:
     from railcosim.orchestrator.scenario import load_scenario
 
-    scen = load_scenario(SCEN, [f"simulation.stop_time_s={steps * 1e-3 + 1:g}"] + VARIANTS[variant])
+    scen = load_scenario(SCEN, [f"simulation.stop_time_s={steps * 1e-3 + 0.001:g}"] + VARIANTS[variant])
     values = scen.components["wind"].values
     comps = {label: _start(cls, values) for label, cls in classes.items()}
     first = next(iter(comps.values()))
