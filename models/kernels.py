@@ -183,8 +183,8 @@ class TrkStep(ctypes.Structure):
                [(n, _P) for n in ("u", "i_x", "i_vx", "i_F", "y", "o_motion", "o_model", "S", "F", "f_held", "ctl",
                                   "pt_base")] + \
                [("corr_ops", _P * 2), ("corr_z", _P * 2)] + \
-               [(n, _P) for n in ("corr", "update", "herm", "a_indptr", "a_indices", "a_data", "fac", "inv_diag",
-                                  "tab", "irr", "work")]
+               [(n, _P) for n in ("corr", "update", "herm", "a_rowptr", "a_cols", "a_vals", "fac", "fac_rows",
+                                  "inv_diag")] + [("band", _I * 2)] + [(n, _P) for n in ("tab", "irr", "work")]
 
 
 class RigStep(ctypes.Structure):
@@ -254,6 +254,44 @@ class VehicleKernel:
         return self._fn(self._arg)
 
 
+def factor_rows(fac, nv: int) -> tuple[np.ndarray, list[int]]:
+    """The track window's banded Cholesky factor U (``fac`` [n, u + 1]: LAPACK's upper band storage, transposed,
+    ``fac[j, u + i - j] = U[i, j]``) by rows off the diagonal, ``rows[j, d - 1] = U[j, j + d]`` [n, u] (the
+    backward substitution's operand, contiguous), and U's half-bandwidth in each plane's block (vertical rows
+    ``0 .. nv - 1``, lateral the rest): the largest d with a nonzero U[j, j + d] in it (0 for none). The factor
+    is the window's for good (the window's matrices do not change when it moves, nothing factorises again),
+    so these are derived once, when the kernel is bound."""
+    fac = np.asarray(fac, dtype=np.float64)
+    n, u = fac.shape[0], fac.shape[1] - 1
+    rows = np.zeros((n, u))
+    for d in range(1, u + 1):
+        rows[:n - d, d - 1] = fac[d:, u - d]
+    band = []
+    for lo, hi in ((0, nv), (nv, n)):
+        nz = np.flatnonzero(np.any(rows[lo:hi] != 0.0, axis=0))
+        band.append(int(nz[-1]) + 1 if nz.size else 0)
+    return rows, band
+
+
+def rhs_operator_rows(indptr, indices, data, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The track's CSR right-hand-side operator ``[A_v A_a -K]`` (n x 3n) by rows on one pattern for its three
+    blocks (the union of theirs; a block without an entry there holds 0): ``(rowptr [n + 1], cols [nnz],
+    vals [nnz, 3])``, so that the kernel loads one column index for the three products (the blocks of the
+    track's operator share their pattern, to the explicit zeros of K)."""
+    indptr, indices = np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64)
+    if indptr.shape != (n + 1,) or (indices.size and (indices.min() < 0 or indices.max() >= 3 * n)):
+        raise ValueError("the track window's rhs operator is not n x 3n")
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    block, col = np.divmod(indices, n)
+    key, at = np.unique(rows * n + col, return_inverse=True)
+    vals = np.zeros((key.size, 3))
+    np.add.at(vals, (at, block), np.asarray(data, dtype=np.float64))
+    rowptr = np.searchsorted(key // n, np.arange(n + 1))
+    if key.size >= 2**31:
+        raise ValueError("the track window's rhs operator is too large for int32 indices")
+    return rowptr.astype(np.int32), (key % n).astype(np.int32), vals
+
+
 class TrackKernel:
     """The compiled predictive step bound to one track window's arrays (built by the track subsystem)."""
 
@@ -267,14 +305,15 @@ class TrackKernel:
             getattr(s, name)[:] = [int(v) for v in kw[name]]
         for name in ("h", "spacing", "lead", "length_m", "alpha", "c0", "c1", "irr_x0", "irr_x_end", "irr_dx"):
             setattr(s, name, float(kw[name]))
-        for name in ("corr", "update", "herm", "a_data", "fac", "inv_diag", "tab", "irr"):
+        for name in ("corr", "update", "herm", "fac", "inv_diag", "tab", "irr"):
             setattr(s, name, _ptr(k, kw[name], d))
+        rows, band = factor_rows(kw["fac"], int(kw["nv"]))
+        s.fac_rows = _ptr(k, rows, d)
+        s.band[:] = band
+        rowptr, cols, vals = rhs_operator_rows(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
+        s.a_rowptr, s.a_cols, s.a_vals = _ptr(k, rowptr, np.int32), _ptr(k, cols, np.int32), _ptr(k, vals, d)
         for name in ("i_x", "i_vx", "i_F", "o_motion", "o_model", "pt_base"):
             setattr(s, name, _ptr(k, kw[name], i))
-        for name in ("a_indptr", "a_indices"):  # int32, as scipy keeps them (no wider copy in the cache)
-            if int(np.max(kw[name], initial=0)) >= 2**31:
-                raise ValueError("the track window's CSR operator is too large for int32 indices")
-            setattr(s, name, _ptr(k, kw[name], np.int32))
         s.corr_ops[0], s.corr_ops[1] = (_ptr(k, a, d) for a in kw["corr_ops"])
         s.corr_z[0], s.corr_z[1] = (_ptr(k, a, d) for a in kw["corr_z"])
         self.work = np.zeros(2 * int(kw["n"]))

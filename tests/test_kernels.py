@@ -49,6 +49,21 @@ def _worst(got: np.ndarray, ref: np.ndarray) -> float:
     return float((np.abs(got - ref).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
 
 
+def _worst_state(got: np.ndarray, ref: np.ndarray, nv: int) -> float:
+    """:func:`_worst` of a track window's state ``S`` [2, 4n] by block: each state's V, A, X and scratch, each
+    plane (vertical DOF ``0 .. nv - 1``, lateral the rest), relative to the block's largest magnitude. (Element
+    by element would compare the far field's values, some 1e-25 of their block's, where any other order of a
+    sum differs in the leading digits, and the kernel's sums are ordered for speed.)"""
+    n = got.shape[1] // 4
+    worst = 0.0
+    for b in range(4):
+        for lo, hi in ((0, nv), (nv, n)):
+            g, r = got[:, b * n + lo:b * n + hi], ref[:, b * n + lo:b * n + hi]
+            scale = np.abs(r).max(axis=1, keepdims=True)
+            worst = max(worst, float((np.abs(g - r) / np.where(scale > 0, scale, 1.0)).max()))
+    return worst
+
+
 def _compiled(comp) -> bool:
     if hasattr(comp, "_kernels"):
         return any(k is not None for k in comp._kernels.values())
@@ -91,7 +106,7 @@ def test_a_track_step_the_kernel_hands_back_runs_the_reference(monkeypatch):
     tr = got_comps["track"]
     assert tr._kernel is not None and not tr.first
     assert _worst(got["track"], ref["track"]) <= REL_TOL
-    assert _worst(tr.win.S, ref_comps["track"].win.S) <= REL_TOL
+    assert _worst_state(tr.win.S, ref_comps["track"].win.S, tr.win.nv) <= REL_TOL
 
 
 def test_numpy_requested_is_stated_and_the_subsystems_run_the_reference(monkeypatch):

@@ -41,11 +41,13 @@ typedef struct {
     const double* corr;    /* [3][2] */
     const double* update;  /* [3][4] */
     const double* herm;    /* [4][4] */
-    const int* a_indptr;   /* CSR [n + 1] of [A_v A_a -K] (scipy's int32 indices, as they are) */
-    const int* a_indices;
-    const double* a_data;
-    const double* fac;     /* banded Cholesky factor, LAPACK upper storage by columns [n][u + 1] */
+    const int* a_rowptr;   /* [A_v A_a -K] by rows, the three blocks on one pattern (the union of theirs): */
+    const int* a_cols;     /* row i's columns a_cols[a_rowptr[i] .. a_rowptr[i + 1]) in 0..n-1, */
+    const double* a_vals;  /* each with its three entries [nnz][3] (A_v, A_a, -K; 0 where a block has none) */
+    const double* fac;     /* K_hat = U^T U, banded Cholesky factor, LAPACK upper storage by columns [n][u + 1] */
+    const double* fac_rows; /* U by rows off the diagonal [n][u]: fac_rows[j][d - 1] = U[j][j + d] */
     const double* inv_diag; /* [n] its diagonal's reciprocals */
+    int band[2];           /* U's half-bandwidth in each plane (<= u_band: the lateral block's is less) */
     const double* tab;     /* [2D + 1][24][32] */
     const double* irr;     /* [n_int][8][4] */
     double* work;          /* [2n] */
@@ -90,34 +92,69 @@ static void shift(const TrkStep* s, int stations) {
     }
 }
 
-static void pbtrs_upper(const TrkStep* s, double* b) {
-    /* A = U^T U, U in LAPACK upper band storage, here by columns: fac[j][u + i - j] = U[i][j] (i <= j), with the
-     * reciprocals of the diagonal in inv_diag. The two planes are independent blocks of the one band (vertical
-     * rows 0..nv-1, lateral nv..n-1): their substitutions are interleaved, two independent chains. */
-    const int n = s->n, u = s->u_band, nv = s->nv;
-    const double* restrict ab = s->fac;
-    const double* restrict rd = s->inv_diag;
-    const int nl = n - nv, len = nv > nl ? nv : nl;
-    for (int jj = 0; jj < len; jj++) { /* U^T y = b */
-        for (int p = 0; p < 2; p++) {
-            const int lo = p ? nv : 0, j = lo + jj;
-            if (jj >= (p ? nl : nv)) continue;
-            const double* restrict col = ab + (size_t)j * (u + 1);
-            double acc = b[j];
-            const int i0 = j - u > lo ? j - u : lo;
-            for (int i = i0; i < j; i++) acc -= col[u + i - j] * b[i];
-            b[j] = acc * rd[j];
-        }
+/* sum of a[t] * x[t], t = 0..cnt-1, in two independent sums (even and odd t) */
+static inline double dot2(const double* restrict a, const double* restrict x, int cnt) {
+    double s0 = 0.0, s1 = 0.0;
+    int t = 0;
+    for (; t + 1 < cnt; t += 2) {
+        s0 += a[t] * x[t];
+        s1 += a[t + 1] * x[t + 1];
     }
-    for (int jj = len - 1; jj >= 0; jj--) { /* U x = y */
-        for (int p = 0; p < 2; p++) {
-            const int hi = p ? n - 1 : nv - 1, j = (p ? nv : 0) + jj;
-            if (jj >= (p ? nl : nv)) continue;
-            double acc = b[j];
-            const int i1 = j + u < hi ? j + u : hi;
-            for (int i = j + 1; i <= i1; i++) acc -= ab[(size_t)i * (u + 1) + u + j - i] * b[i];
-            b[j] = acc * rd[j];
-        }
+    if (t < cnt) s0 += a[t] * x[t];
+    return s0 + s1;
+}
+
+/* row j of U^T y = b (jj in its plane, band B), prev = y[j - 1] (kept in a register by the caller) */
+static inline double fwd_row(const double* restrict ab, const double* restrict rd, const double* restrict b, int u,
+                             int j, int jj, int B, double prev) {
+    const int m = jj < B ? jj : B;  /* rows j - m .. j - 1 */
+    if (m == 0) return b[j] * rd[j];
+    const double* restrict col = ab + (size_t)j * (u + 1) + u;  /* col[-d] = U[j - d][j] */
+    return ((b[j] - dot2(col - m, b + j - m, m - 1)) - col[-1] * prev) * rd[j];
+}
+
+/* row j of U x = y: rest rows after it in its plane (band B), prev = x[j + 1] */
+static inline double bwd_row(const double* restrict fr, const double* restrict rd, const double* restrict b, int u,
+                             int j, int rest, int B, double prev) {
+    const int m = rest < B ? rest : B;  /* rows j + 1 .. j + m */
+    if (m == 0) return b[j] * rd[j];
+    const double* restrict row = fr + (size_t)j * u;  /* row[d - 1] = U[j][j + d] */
+    return ((b[j] - dot2(row + 1, b + j + 2, m - 1)) - row[0] * prev) * rd[j];
+}
+
+static void pbtrs_upper(const TrkStep* s, double* restrict b) {
+    /* b <- K_hat^-1 b, K_hat = U^T U: U^T y = b, then U x = y, U in LAPACK upper band storage by columns
+     * (fac[j][u + i - j] = U[i][j], i <= j: the forward substitution's operand, contiguous) and by rows off the
+     * diagonal (fac_rows: the backward one's), with the reciprocals of the diagonal in inv_diag. Each row's
+     * value is its right-hand side less the sum of the products with the values solved before it, the farther
+     * ones first (two independent sums) and the nearest (the value just solved, carried in a register) last, so
+     * that only the last product, difference and scaling wait for the previous row. The two planes are
+     * independent blocks of the one band (vertical rows 0..nv-1, lateral nv..n-1), each with its own bandwidth
+     * (band; U is zero beyond it, the lateral block's band is padded in the shared storage): their
+     * substitutions are interleaved, two independent chains, the longer plane's rest alone. */
+    const int u = s->u_band;
+    const double* restrict ab = s->fac;
+    const double* restrict fr = s->fac_rows;
+    const double* restrict rd = s->inv_diag;
+    const int N0 = s->nv, N1 = s->n - s->nv, B0 = s->band[0], B1 = s->band[1];
+    const int lo1 = N0, nmin = N0 < N1 ? N0 : N1;
+    double p0 = 0.0, p1 = 0.0;
+    int jj = 0;
+    for (; jj < nmin; jj++) { /* U^T y = b */
+        const double v0 = fwd_row(ab, rd, b, u, jj, jj, B0, p0);
+        const double v1 = fwd_row(ab, rd, b, u, lo1 + jj, jj, B1, p1);
+        b[jj] = p0 = v0;
+        b[lo1 + jj] = p1 = v1;
+    }
+    for (; jj < N0; jj++) b[jj] = p0 = fwd_row(ab, rd, b, u, jj, jj, B0, p0);
+    for (; jj < N1; jj++) b[lo1 + jj] = p1 = fwd_row(ab, rd, b, u, lo1 + jj, jj, B1, p1);
+    for (jj = N0 - 1; jj >= nmin; jj--) b[jj] = p0 = bwd_row(fr, rd, b, u, jj, N0 - 1 - jj, B0, p0); /* U x = y */
+    for (jj = N1 - 1; jj >= nmin; jj--) b[lo1 + jj] = p1 = bwd_row(fr, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
+    for (jj = nmin - 1; jj >= 0; jj--) {
+        const double v0 = bwd_row(fr, rd, b, u, jj, N0 - 1 - jj, B0, p0);
+        const double v1 = bwd_row(fr, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
+        b[jj] = p0 = v0;
+        b[lo1 + jj] = p1 = v1;
     }
 }
 
@@ -127,11 +164,23 @@ static void hht(const TrkStep* s) {
     double* S1 = s->S + 4 * (size_t)n;
     double* rhs = S0 + 3 * (size_t)n;
     const double a = s->alpha;
-    for (int i = 0; i < n; i++) rhs[i] = -a * s->F[i] + (1.0 + a) * s->F[n + i];
+    const double* restrict V0 = S0;
+    const double* restrict A0 = S0 + n;
+    const double* restrict X0 = S0 + 2 * (size_t)n;
+    const int* restrict rp = s->a_rowptr;
+    const int* restrict cols = s->a_cols;
+    const double* restrict vals = s->a_vals;
     for (int i = 0; i < n; i++) {
-        double acc = 0.0;
-        for (int p = s->a_indptr[i]; p < s->a_indptr[i + 1]; p++) acc += s->a_data[p] * S0[s->a_indices[p]];
-        rhs[i] += acc;
+        /* one column index for the three products, three independent sums */
+        double av = 0.0, aa = 0.0, ax = 0.0;
+        for (int q = rp[i]; q < rp[i + 1]; q++) {
+            const int c = cols[q];
+            const double* restrict v = vals + 3 * (size_t)q;
+            av += v[0] * V0[c];
+            aa += v[1] * A0[c];
+            ax += v[2] * X0[c];
+        }
+        rhs[i] = (-a * s->F[i] + (1.0 + a) * s->F[n + i]) + ((av + aa) + ax);
     }
     pbtrs_upper(s, rhs);
     const double* U = s->update;
