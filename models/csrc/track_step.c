@@ -15,6 +15,14 @@ typedef ptrdiff_t idx_t;
 
 #define KMAX 64  /* axles */
 
+/* GCC's function multiversioning (an ifunc picks the clone at load time): for the vectorised loops only, and
+ * never FMA (a fused multiply-add would round otherwise than the plain build) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && !defined(RAILCOSIM_NO_CLONES)
+#define CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define CLONES
+#endif
+
 typedef struct {
     int k;                 /* axles */
     int n;                 /* window DOF, both planes */
@@ -158,6 +166,30 @@ static void pbtrs_upper(const TrkStep* s, double* restrict b) {
     }
 }
 
+/* S1[r] = U[r][0] V + U[r][1] A + U[r][2] X + U[r][3] dX, r = 0..2 (V, A, X at the step's end), S0 = [V A X dX] */
+CLONES static void newmark_update(double* restrict S1, const double* restrict S0, const double* restrict U, int n) {
+    const double* restrict V = S0;
+    const double* restrict A = S0 + n;
+    const double* restrict X = S0 + 2 * (size_t)n;
+    const double* restrict dX = S0 + 3 * (size_t)n;
+    for (int r = 0; r < 3; r++) {
+        const double u0 = U[r * 4], u1 = U[r * 4 + 1], u2 = U[r * 4 + 2], u3 = U[r * 4 + 3];
+        double* restrict out = S1 + (size_t)r * n;
+        for (int i = 0; i < n; i++) out[i] = u0 * V[i] + u1 * A[i] + u2 * X[i] + u3 * dX[i];
+    }
+}
+
+/* S0[r] = S1[r] + (C[r][0] d1 + C[r][1] d0), r = 0..2: the corrected S2 becomes the new S1 */
+CLONES static void apply_correction(double* restrict S0, const double* restrict S1, const double* restrict d1,
+                                    const double* restrict d0, const double* restrict C, int n) {
+    for (int r = 0; r < 3; r++) {
+        const double c0 = C[r * 2], c1 = C[r * 2 + 1];
+        double* restrict out = S0 + (size_t)r * n;
+        const double* restrict in = S1 + (size_t)r * n;
+        for (int i = 0; i < n; i++) out[i] = in[i] + (c0 * d1[i] + c1 * d0[i]);
+    }
+}
+
 static void hht(const TrkStep* s) {
     const int n = s->n;
     double* S0 = s->S;
@@ -183,11 +215,47 @@ static void hht(const TrkStep* s) {
         rhs[i] = (-a * s->F[i] + (1.0 + a) * s->F[n + i]) + ((av + aa) + ax);
     }
     pbtrs_upper(s, rhs);
-    const double* U = s->update;
-    for (int r = 0; r < 3; r++)
-        for (int i = 0; i < n; i++)
-            S1[(size_t)r * n + i] = U[r * 4] * S0[i] + U[r * 4 + 1] * S0[n + i] + U[r * 4 + 2] * S0[2 * (size_t)n + i] +
-                                    U[r * 4 + 3] * S0[3 * (size_t)n + i];
+    newmark_update(S1, S0, s->update, n);
+}
+
+/* [dX1 | dX0] of one axle in one plane: t1 += g^T op[:, :cnt], t0 += g[:8]^T op[:8, cnt:] (the rows of g1 have no
+ * dX0 part; with has_g1 0, g1 is zero and its rows are left out), op [16][2 cnt] by rows. Contiguous and
+ * vectorised along the stations' DOF, eight rows a pass; GCC compiles an AVX2 clone too, chosen when the
+ * machine has it (the same operations, in the same order, on wider vectors: the same results). */
+CLONES static void correct_axle(double* restrict t1, double* restrict t0, const double* restrict op,
+                                const double* restrict g, int cnt, int has_g1) {
+    const size_t w = 2 * (size_t)cnt;
+    {
+        const double g0 = g[0], g1 = g[1], g2 = g[2], g3 = g[3], g4 = g[4], g5 = g[5], g6 = g[6], g7 = g[7];
+        const double* restrict o0 = op;
+        const double* restrict o1 = o0 + w;
+        const double* restrict o2 = o1 + w;
+        const double* restrict o3 = o2 + w;
+        const double* restrict o4 = o3 + w;
+        const double* restrict o5 = o4 + w;
+        const double* restrict o6 = o5 + w;
+        const double* restrict o7 = o6 + w;
+        for (int c = 0; c < cnt; c++) {
+            t1[c] += ((g0 * o0[c] + g1 * o1[c]) + (g2 * o2[c] + g3 * o3[c])) +
+                     ((g4 * o4[c] + g5 * o5[c]) + (g6 * o6[c] + g7 * o7[c]));
+            t0[c] += ((g0 * o0[cnt + c] + g1 * o1[cnt + c]) + (g2 * o2[cnt + c] + g3 * o3[cnt + c])) +
+                     ((g4 * o4[cnt + c] + g5 * o5[cnt + c]) + (g6 * o6[cnt + c] + g7 * o7[cnt + c]));
+        }
+    }
+    if (has_g1) {
+        const double g0 = g[8], g1 = g[9], g2 = g[10], g3 = g[11], g4 = g[12], g5 = g[13], g6 = g[14], g7 = g[15];
+        const double* restrict o0 = op + 8 * w;
+        const double* restrict o1 = o0 + w;
+        const double* restrict o2 = o1 + w;
+        const double* restrict o3 = o2 + w;
+        const double* restrict o4 = o3 + w;
+        const double* restrict o5 = o4 + w;
+        const double* restrict o6 = o5 + w;
+        const double* restrict o7 = o6 + w;
+        for (int c = 0; c < cnt; c++)
+            t1[c] += ((g0 * o0[c] + g1 * o1[c]) + (g2 * o2[c] + g3 * o3[c])) +
+                     ((g4 * o4[c] + g5 * o5[c]) + (g6 * o6[c] + g7 * o7[c]));
+    }
 }
 
 int railcosim_track_step(const TrkStep* s) {
@@ -268,24 +336,10 @@ int railcosim_track_step(const TrkStep* s) {
                 double g[16];
                 for (int gi = 0; gi < 2; gi++)
                     for (int sd = 0; sd < 2; sd++)
-                        for (int c = 0; c < 4; c++)
-                            g[gi * 8 + sd * 4 + c] = (gi == 1 && !same) ? 0.0 * df[p][j][sd]
-                                                                        : df[p][j][sd] * w[gi][j * 4 + c];
+                        for (int c = 0; c < 4; c++) g[gi * 8 + sd * 4 + c] = df[p][j][sd] * w[gi][j * 4 + c];
                 const idx_t o = off + (e[0][j] - s->m) * npp;
-                /* [dX1 | dX0] += g^T op, row by row (contiguous, vectorisable); the rows of g1 have no dX0 part */
-                double* restrict t1 = d1 + o;
-                double* restrict t0 = d0 + o;
-                for (int r = 0; r < 16; r += 4) {  /* four rows a pass */
-                    const double ga = g[r], gb = g[r + 1], gc = g[r + 2], gd = g[r + 3];
-                    const double* restrict oa = op + (size_t)r * 2 * cnt;
-                    const double* restrict ob = oa + 2 * cnt;
-                    const double* restrict oc = ob + 2 * cnt;
-                    const double* restrict od = oc + 2 * cnt;
-                    for (int c = 0; c < cnt; c++) t1[c] += ga * oa[c] + gb * ob[c] + gc * oc[c] + gd * od[c];
-                    if (r < 8)
-                        for (int c = cnt; c < 2 * cnt; c++)
-                            t0[c - cnt] += ga * oa[c] + gb * ob[c] + gc * oc[c] + gd * od[c];
-                }
+                /* an axle that crosses a sleeper (e1 != e0) has no g1 part here (its rows' products are zeros) */
+                correct_axle(d1 + o, d0 + o, op, g, cnt, same);
                 if (!same) {
                     const idx_t o1 = off + (e[1][j] - s->m) * npp;
                     double g1[8];
@@ -299,10 +353,7 @@ int railcosim_track_step(const TrkStep* s) {
                 }
             }
         }
-        const double* C = s->corr;
-        for (int r = 0; r < 3; r++)
-            for (int i = 0; i < n; i++)
-                S0[(size_t)r * n + i] = S1[(size_t)r * n + i] + (C[r * 2] * d1[i] + C[r * 2 + 1] * d0[i]);
+        apply_correction(S0, S1, d1, d0, s->corr, n);
     }
     /* the loads at T + h and T + 2h, and one HHT step S1 -> S2 */
     memset(s->F, 0, sizeof(double) * 2 * (size_t)n);
