@@ -183,7 +183,7 @@ class TrkStep(ctypes.Structure):
                [(n, _P) for n in ("u", "i_x", "i_vx", "i_F", "y", "o_motion", "o_model", "S", "F", "f_held", "ctl",
                                   "pt_base")] + \
                [("corr_ops", _P * 2), ("corr_z", _P * 2)] + \
-               [(n, _P) for n in ("corr", "update", "herm", "a_rowptr", "a_cols", "a_vals", "fac", "fac_rows",
+               [(n, _P) for n in ("corr", "update", "herm", "a_rows", "a_rowptr", "a_cols", "a_vals", "fac", "fac_rows",
                                   "inv_diag")] + [("band", _I * 2)] + [(n, _P) for n in ("tab", "irr", "work")]
 
 
@@ -273,23 +273,30 @@ def factor_rows(fac, nv: int) -> tuple[np.ndarray, list[int]]:
     return rows, band
 
 
-def rhs_operator_rows(indptr, indices, data, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def rhs_operator_rows(indptr, indices, data, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The track's CSR right-hand-side operator ``[A_v A_a -K]`` (n x 3n) by rows on one pattern for its three
-    blocks (the union of theirs; a block without an entry there holds 0): ``(rowptr [n + 1], cols [nnz],
-    vals [nnz, 3])``, so that the kernel loads one column index for the three products (the blocks of the
-    track's operator share their pattern, to the explicit zeros of K)."""
+    blocks (the union of theirs; a block without an entry there holds 0), the rows ordered by their count of
+    entries (stable): ``(rows [n], rowptr [n + 1], cols [nnz], vals [nnz, 3])``, the row at each place t, its
+    columns ``cols[rowptr[t]:rowptr[t + 1]]`` and their three entries. The kernel loads one column index for the
+    three products (the blocks of the track's operator share their pattern, to the explicit zeros of K), and
+    takes each run of rows with the same count in one loop of known length."""
     indptr, indices = np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64)
     if indptr.shape != (n + 1,) or (indices.size and (indices.min() < 0 or indices.max() >= 3 * n)):
         raise ValueError("the track window's rhs operator is not n x 3n")
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    row_of = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
     block, col = np.divmod(indices, n)
-    key, at = np.unique(rows * n + col, return_inverse=True)
+    key, at = np.unique(row_of * n + col, return_inverse=True)
     vals = np.zeros((key.size, 3))
     np.add.at(vals, (at, block), np.asarray(data, dtype=np.float64))
-    rowptr = np.searchsorted(key // n, np.arange(n + 1))
     if key.size >= 2**31:
         raise ValueError("the track window's rhs operator is too large for int32 indices")
-    return rowptr.astype(np.int32), (key % n).astype(np.int32), vals
+    start = np.searchsorted(key // n, np.arange(n + 1))
+    count = np.diff(start)
+    rows = np.argsort(count, kind="stable")
+    take = np.concatenate([np.arange(start[i], start[i + 1]) for i in rows]) if key.size else np.zeros(0, np.int64)
+    rowptr = np.concatenate(([0], np.cumsum(count[rows])))
+    return (rows.astype(np.int32), rowptr.astype(np.int32), (key[take] % n).astype(np.int32),
+            np.ascontiguousarray(vals[take]))
 
 
 class TrackKernel:
@@ -310,8 +317,9 @@ class TrackKernel:
         rows, band = factor_rows(kw["fac"], int(kw["nv"]))
         s.fac_rows = _ptr(k, rows, d)
         s.band[:] = band
-        rowptr, cols, vals = rhs_operator_rows(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
-        s.a_rowptr, s.a_cols, s.a_vals = _ptr(k, rowptr, np.int32), _ptr(k, cols, np.int32), _ptr(k, vals, d)
+        order, rowptr, cols, vals = rhs_operator_rows(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
+        s.a_rows, s.a_rowptr, s.a_cols = (_ptr(k, a, np.int32) for a in (order, rowptr, cols))
+        s.a_vals = _ptr(k, vals, d)
         for name in ("i_x", "i_vx", "i_F", "o_motion", "o_model", "pt_base"):
             setattr(s, name, _ptr(k, kw[name], i))
         s.corr_ops[0], s.corr_ops[1] = (_ptr(k, a, d) for a in kw["corr_ops"])
