@@ -1,11 +1,20 @@
 """Compiled kernels of the vehicle's and the track's predictive macro step (C, loaded with ctypes).
 
 The sources are ``models/csrc/vehicle_step.c`` and ``models/csrc/track_step.c`` (which also holds the rigid
-track's step, :class:`RigidKernel`): the same formulas, in the same order, as the numpy reference (:meth:`VehicleDynamics._advance_predictive
+track's step, :class:`RigidKernel`): the same formulas, in the same order (but for the track's sums, below), as
+the numpy reference (:meth:`VehicleDynamics._advance_predictive
 <railcosim.models.vehicle_dynamics.VehicleDynamics._advance_predictive>`, :meth:`TrackWindow.step_predictive
 <railcosim.models.track_dynamics.TrackWindow.step_predictive>` with what ``TrackSubsystem.do_step`` does around
 it), working on the reference's own preallocated arrays, one call per macro step. ``tests/test_kernels.py``
 holds the two to 1e-10 over seconds of the paper's case; ``benchmarks/bench_kernels.py`` times them.
+
+The track's kernel takes some sums in another order than the reference (which rounds otherwise, in the last
+digits): the right-hand side's product on operands :class:`TrackKernel` derives once from the window's
+(:func:`rhs_operator_rows`: the three blocks on one pattern, three independent sums a row, the rows by their
+count of entries) and the banded substitutions the farther terms first, with the factor also by rows
+(:func:`factor_rows`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
+loops are compiled twice with GCC (``target_clones``: an AVX2 clone, picked at load time where the machine has
+it, and the baseline x86-64 one); neither uses FMA, so both give the same results.
 
 Why C through ctypes (measured, ``docs/studies/kernels.md``): it needs a C compiler where the library is built
 and nothing at all where it runs (no Python headers, no new package in the FMU host: the host requirement

@@ -82,6 +82,8 @@ def test_kernels_reproduce_the_numpy_reference_over_3_s_of_the_papers_case(scena
     assert not any(_compiled(c) for c in ref_comps.values())
     assert _compiled(got_comps["vehicle"])
     assert _compiled(got_comps["track"])
+    if scenario == "xu2006.toml":  # the window moved (the kernel's copies of its factor and operator still hold)
+        assert got_comps["track"].origin > 0
     for name, comp in got_comps.items():
         scale = np.abs(ref[name]).max(axis=0)
         rel = np.abs(got[name] - ref[name]).max(axis=0) / np.where(scale > 0, scale, 1.0)
@@ -93,6 +95,42 @@ def test_kernels_reproduce_the_numpy_reference_over_3_s_of_the_papers_case(scena
     assert its.min() >= 2  # the iteration ran (a step that stops at its start would agree trivially)
     fy = got["vehicle"][:, veh.output_index([f"ws{w}_{s}_Fy" for w in range(1, 5) for s in ("left", "right")])]
     assert 3e5 < fy.sum(axis=1).mean() < 5e5  # the wheels carry the car's ~4e5 N: the case is the real one
+
+
+def test_the_track_kernels_layouts_of_its_operator_and_factor_hold_them_exactly():
+    """:func:`kernels.rhs_operator_rows` (the three blocks on one pattern, rows ordered by their count) and
+    :func:`kernels.factor_rows` (the factor by rows, each plane's bandwidth) rebuild what they were made from."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    n, nv = 40, 24
+    blocks = [sp.random(n, n, density=0.15, random_state=rng, format="csr") for _ in range(3)]
+    blocks[2] = blocks[2] + sp.eye(n)  # another pattern than the other two
+    A = sp.hstack(blocks, format="csr")
+    rows, rowptr, cols, vals = kernels.rhs_operator_rows(A.indptr, A.indices, A.data, n)
+    assert sorted(rows.tolist()) == list(range(n)) and np.all(np.diff(np.diff(rowptr)) >= 0)
+    dense = np.zeros((n, 3 * n))
+    for t, i in enumerate(rows):
+        for q in range(rowptr[t], rowptr[t + 1]):
+            dense[i, cols[q] + n * np.arange(3)] += vals[q]
+    np.testing.assert_array_equal(dense, A.toarray())
+    u, bl = 5, 3  # a lateral block of a smaller bandwidth inside the shared band
+    K = np.zeros((n, n))
+    for lo, hi, b in ((0, nv, u), (nv, n, bl)):
+        for d in range(b + 1):
+            K[range(lo, hi - d), range(lo + d, hi)] = rng.uniform(0.1, 1.0, hi - lo - d)
+    K = K + K.T + 4 * u * np.eye(n)
+    ab = np.zeros((u + 1, n))
+    for d in range(u + 1):
+        ab[u - d, d:] = np.diag(K, d)
+    fac = sla.cholesky_banded(ab, lower=False)
+    U = sla.cholesky(K)
+    fr, band = kernels.factor_rows(fac.T, nv)
+    assert band == [u, bl]
+    for d in range(1, u + 1):
+        np.testing.assert_allclose(fr[:n - d, d - 1], np.diag(U, d), rtol=1e-12, atol=1e-14)
+        assert not fr[n - d:, d - 1].any()
 
 
 def test_a_track_step_the_kernel_hands_back_runs_the_reference(monkeypatch):
