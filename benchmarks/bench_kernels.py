@@ -8,14 +8,16 @@ Prints
 * per macro step in process, the vehicle's and the track's ``do_step`` with the compiled kernels and with the
   numpy reference (``RAILCOSIM_KERNELS=numpy``), the two executions advancing in turns in blocks (medians of
   the blocks, CPU time of the step itself), on the paper's case with the 27- and the 31-DOF vehicle;
+* with ``--track-against REV``, one call of ``railcosim_track_step`` of this tree against that of git revision REV,
+  in two executions of the paper's case advancing in turns (as above);
 * with ``--other-python PY`` (an interpreter with numba and Cython installed, not the project's), what the
   other routes cost for a kernel of the same kind (the vehicle's 43 x 43 LU with partial pivoting and a solve):
   numba's import and first-call compilation in a fresh process (an FMU is extracted afresh for each instance, so
   its cache would not survive) and its call time; Cython's build of the same function (cythonize and the C
   compile, which needs the Python headers) and its call time.
 
-Usage: ``python benchmarks/bench_kernels.py [--steps N] [--other-python PY] [--write-docs]``; ``--write-docs``
-writes the figures to ``docs/studies/kernels.md``. No assertion: figures only.
+Usage: ``python benchmarks/bench_kernels.py [--steps N] [--track-against REV] [--other-python PY]
+[--write-docs]``; ``--write-docs`` writes the figures to ``docs/studies/kernels.md``. No assertion: figures only.
 """
 
 from __future__ import annotations
@@ -110,6 +112,10 @@ def per_step(steps: int, block: int, yaw: bool) -> None:
         for _ in range(300):
             ex.step()
         timers = {c.name: StepTimer(c, time.process_time) for c in comps if c.name in ("vehicle", "track")}
+        if impl == "compiled":  # the kernel call itself, inside do_step
+            by = {c.name: c for c in comps}
+            for k, kern in (("vehicle", next(iter(by["vehicle"]._kernels.values()))), ("track", by["track"]._kernel)):
+                timers[f"{k} kernel"] = StepTimer(kern, time.process_time, "step")
         runs[impl] = (ex, timers, {k: [] for k in timers})
     os.environ.pop(KERNELS_ENV)
     for _ in range(steps // block):
@@ -124,8 +130,77 @@ def per_step(steps: int, block: int, yaw: bool) -> None:
     for k in ("vehicle", "track"):
         ref = np.array(runs["numpy"][2][k])
         got = np.array(runs["compiled"][2][k])
+        kern = np.median(runs["compiled"][2][f"{k} kernel"])
         say(f"{dof} DOF  {k:<8} numpy {np.median(ref):7.1f} us  compiled {np.median(got):6.1f} us  "
-            f"ratio {np.median(ref / got):5.1f} (paired blocks of {block} steps, CPU time of do_step)")
+            f"ratio {np.median(ref / got):5.1f} (paired blocks of {block} steps, CPU time of do_step; "
+            f"of which the kernel's call {kern:.1f} us)")
+    for ex, _, _ in runs.values():
+        ex.terminate()
+
+
+def track_against(rev: str, steps: int, block: int) -> None:
+    """``railcosim_track_step`` of this tree against that of git revision ``rev`` (its track_step.c and its
+    kernels.py's TrackKernel, bound to the same kind of window): two executions of the paper's case, one with
+    each, advancing in turns in blocks (as :func:`per_step`), the CPU time of the kernel's call in its run."""
+    import ctypes
+    import importlib.util
+
+    import numpy as np
+
+    from railcosim.models import kernels
+    from railcosim.orchestrator.master import Execution
+    from railcosim.orchestrator.runner import build_components, build_system, make_master
+    from railcosim.orchestrator.scenario import load_scenario
+
+    with tempfile.TemporaryDirectory() as d:
+        old = {}
+        for rel in ("models/kernels.py", "models/csrc/track_step.c"):
+            proc = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{rel}"], capture_output=True, text=True)
+            if proc.returncode != 0:
+                say(f"track kernel against {rev}: not measured ({proc.stderr.strip()[:200]})")
+                return
+            old[rel] = Path(d) / Path(rel).name
+            old[rel].write_text(proc.stdout)
+        spec = importlib.util.spec_from_file_location("kernels_then", old["models/kernels.py"])
+        then = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(then)
+        so = Path(d) / "then.so"
+        subprocess.run([os.environ.get("CC", "cc"), *then.CFLAGS, "-o", str(so), str(old["models/csrc/track_step.c"]),
+                        "-lm"], check=True)
+        lib = ctypes.CDLL(str(so))
+    lib.railcosim_track_step.argtypes, lib.railcosim_track_step.restype = [ctypes.c_void_p], ctypes.c_int
+    scen = load_scenario(SCEN, [f"simulation.stop_time_s={(steps + 400) * 1e-3}", "assessment.transient_s=0.0"])
+    init = kernels.TrackKernel.__init__
+    runs = {}
+    for which in (rev, "this tree"):
+        bound: dict = {}
+
+        def record(self, lib_, _bound=bound, **kw):
+            _bound.update(kw)
+            init(self, lib_, **kw)
+
+        kernels.TrackKernel.__init__ = record
+        try:
+            comps = build_components(scen, "in-process", None)
+            ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
+            ex.initialize()
+        finally:
+            kernels.TrackKernel.__init__ = init
+        track = {c.name: c for c in comps}["track"]
+        if which == rev:
+            track._kernel = then.TrackKernel(lib, **bound)
+        for _ in range(300):
+            ex.step()
+        runs[which] = (ex, StepTimer(track._kernel, time.process_time, "step"), [])
+    for _ in range(steps // block):
+        for ex, tm, blocks in runs.values():
+            tm.seconds = 0.0
+            for _ in range(block):
+                ex.step()
+            blocks.append(1e6 * tm.seconds / block)
+    (t_then, t_now) = (np.array(r[2]) for r in runs.values())
+    say(f"railcosim_track_step, one call: {rev} {np.median(t_then):.1f} us, this tree {np.median(t_now):.1f} us, ratio "
+        f"{np.median(t_then / t_now):.2f} (paired blocks of {block} steps, CPU time of the call)")
     for ex, _, _ in runs.values():
         ex.terminate()
 
@@ -256,6 +331,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=1500, help="macro steps timed per configuration")
     ap.add_argument("--block", type=int, default=100, help="steps per block (blocks advance in turns)")
     ap.add_argument("--other-python", help="an interpreter with numba and Cython, to measure those routes")
+    ap.add_argument("--track-against", metavar="REV", help="time the track kernel against that of git revision REV")
     ap.add_argument("--write-docs", action="store_true", help="write the figures to docs/studies/kernels.md")
     args = ap.parse_args()
     say(f"machine: {machine_note()}")
@@ -267,6 +343,9 @@ def main() -> int:
     say("-- per macro step in process, the paper's case (after 300 steps)")
     for yaw in (False, True):
         per_step(args.steps, args.block, yaw)
+    if args.track_against:
+        say(f"-- the track kernel against revision {args.track_against}, side by side")
+        track_against(args.track_against, args.steps, args.block)
     if args.write_docs:
         write_study("kernels.md", "Compiled kernels of the vehicle's and the track's step",
                     f"python benchmarks/bench_kernels.py {' '.join(sys.argv[1:])}", LINES, DOC_NOTE)
