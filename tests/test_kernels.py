@@ -133,6 +133,29 @@ def test_the_track_kernels_layouts_of_its_operator_and_factor_hold_them_exactly(
         assert not fr[n - d:, d - 1].any()
 
 
+def test_the_track_kernels_substitutions_with_other_bands_reproduce_the_reference(monkeypatch):
+    """The banded substitutions for bands other than the track model's (9, 6), which the kernel has unrolled:
+    the lateral band given as the shared 9 (U's entries beyond 6 are zeros) takes the general path."""
+    assert kernels.library() is not None, kernels.status()
+    scen = load_scenario(ROOT / "scenarios" / "xu2006.toml", ["simulation.stop_time_s=0.3", "assessment.transient_s=0.0"])
+    out = {}
+    for impl in ("numpy", "compiled"):
+        monkeypatch.setenv(kernels.KERNELS_ENV, impl)
+        comps = build_components(scen, "in-process", None)
+        ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
+        ex.initialize()
+        tr = {c.name: c for c in comps}["track"]
+        if impl == "compiled":
+            assert list(tr._kernel._s.band) == [9, 6]
+            tr._kernel._s.band[1] = tr._kernel._s.u_band
+        out[impl] = []
+        for _ in range(250):
+            ex.step()
+            out[impl].append(tr._y.copy())
+        ex.terminate()
+    assert _worst(np.array(out["compiled"]), np.array(out["numpy"])) <= REL_TOL
+
+
 def test_a_track_step_the_kernel_hands_back_runs_the_reference(monkeypatch):
     """The first step after the static initialisation is the reference's (static correction): the kernel hands
     it back untouched, and the state after it equals the reference's."""

@@ -119,22 +119,37 @@ static inline double dot2(const double* restrict a, const double* restrict x, in
 /* row j of U^T y = b (jj in its plane, band B), prev = y[j - 1] (kept in a register by the caller) */
 static inline double fwd_row(const double* restrict ab, const double* restrict rd, const double* restrict b, int u,
                              int j, int jj, int B, double prev) {
+    const double* restrict col = ab + (size_t)j * (u + 1) + u;  /* col[-d] = U[j - d][j] */
+    if (jj >= B && B > 0)  /* the full band (B a constant where the caller knows it) */
+        return ((b[j] - dot2(col - B, b + j - B, B - 1)) - col[-1] * prev) * rd[j];
     const int m = jj < B ? jj : B;  /* rows j - m .. j - 1 */
     if (m == 0) return b[j] * rd[j];
-    const double* restrict col = ab + (size_t)j * (u + 1) + u;  /* col[-d] = U[j - d][j] */
     return ((b[j] - dot2(col - m, b + j - m, m - 1)) - col[-1] * prev) * rd[j];
 }
 
 /* row j of U x = y: rest rows after it in its plane (band B), prev = x[j + 1] */
 static inline double bwd_row(const double* restrict fr, const double* restrict rd, const double* restrict b, int u,
                              int j, int rest, int B, double prev) {
+    const double* restrict row = fr + (size_t)j * u;  /* row[d - 1] = U[j][j + d] */
+    if (rest >= B && B > 0)  /* the full band */
+        return ((b[j] - dot2(row + 1, b + j + 2, B - 1)) - row[0] * prev) * rd[j];
     const int m = rest < B ? rest : B;  /* rows j + 1 .. j + m */
     if (m == 0) return b[j] * rd[j];
-    const double* restrict row = fr + (size_t)j * u;  /* row[d - 1] = U[j][j + d] */
     return ((b[j] - dot2(row + 1, b + j + 2, m - 1)) - row[0] * prev) * rd[j];
 }
 
+static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int B0, const int B1);
+
 static void pbtrs_upper(const TrkStep* s, double* restrict b) {
+    /* the track model's bands (8 vertical and 5 lateral DOF a station: 9 and 6) with the bands known to the
+     * compiler (the full band's sums unrolled), any other with them read */
+    if (s->band[0] == 9 && s->band[1] == 6)
+        pbtrs_bands(s, b, 9, 6);
+    else
+        pbtrs_bands(s, b, s->band[0], s->band[1]);
+}
+
+static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int B0, const int B1) {
     /* b <- K_hat^-1 b, K_hat = U^T U: U^T y = b, then U x = y, U in LAPACK upper band storage by columns
      * (fac[j][u + i - j] = U[i][j], i <= j: the forward substitution's operand, contiguous) and by rows off the
      * diagonal (fac_rows: the backward one's), with the reciprocals of the diagonal in inv_diag. Each row's
@@ -148,7 +163,7 @@ static void pbtrs_upper(const TrkStep* s, double* restrict b) {
     const double* restrict ab = s->fac;
     const double* restrict fr = s->fac_rows;
     const double* restrict rd = s->inv_diag;
-    const int N0 = s->nv, N1 = s->n - s->nv, B0 = s->band[0], B1 = s->band[1];
+    const int N0 = s->nv, N1 = s->n - s->nv;
     const int lo1 = N0, nmin = N0 < N1 ? N0 : N1;
     double p0 = 0.0, p1 = 0.0;
     int jj = 0;
