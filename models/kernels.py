@@ -11,8 +11,8 @@ holds the two to 1e-10 over seconds of the paper's case; ``benchmarks/bench_kern
 The track's kernel takes some sums in another order than the reference (which rounds otherwise, in the last
 digits): the right-hand side's product on operands :class:`TrackKernel` derives once from the window's
 (:func:`rhs_operator_rows`: the three blocks on one pattern, three independent sums a row, the rows by their
-count of entries) and the banded substitutions the farther terms first, with the factor also by rows
-(:func:`factor_rows`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
+count of entries) and the banded substitutions the farther terms first, each plane with its own bandwidth
+(:func:`factor_bands`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
 loops are compiled twice with GCC (``target_clones``: an AVX2 clone, picked at load time where the machine has
 it, and the baseline x86-64 one); neither uses FMA, so both give the same results.
 
@@ -192,7 +192,7 @@ class TrkStep(ctypes.Structure):
                [(n, _P) for n in ("u", "i_x", "i_vx", "i_F", "y", "o_motion", "o_model", "S", "F", "f_held", "ctl",
                                   "pt_base")] + \
                [("corr_ops", _P * 2), ("corr_z", _P * 2)] + \
-               [(n, _P) for n in ("corr", "update", "herm", "a_rows", "a_rowptr", "a_cols", "a_vals", "fac", "fac_rows",
+               [(n, _P) for n in ("corr", "update", "herm", "a_rows", "a_rowptr", "a_cols", "a_vals", "fac",
                                   "inv_diag")] + [("band", _I * 2)] + [(n, _P) for n in ("tab", "irr", "work")]
 
 
@@ -263,23 +263,23 @@ class VehicleKernel:
         return self._fn(self._arg)
 
 
-def factor_rows(fac, nv: int) -> tuple[np.ndarray, list[int]]:
-    """The track window's banded Cholesky factor U (``fac`` [n, u + 1]: LAPACK's upper band storage, transposed,
-    ``fac[j, u + i - j] = U[i, j]``) by rows off the diagonal, ``rows[j, d - 1] = U[j, j + d]`` [n, u] (the
-    backward substitution's operand, contiguous), and U's half-bandwidth in each plane's block (vertical rows
-    ``0 .. nv - 1``, lateral the rest): the largest d with a nonzero U[j, j + d] in it (0 for none). The factor
-    is the window's for good (the window's matrices do not change when it moves, nothing factorises again),
-    so these are derived once, when the kernel is bound."""
+def factor_bands(fac, nv: int) -> list[int]:
+    """The half-bandwidth of each plane's block (vertical rows ``0 .. nv - 1``, lateral the rest) of the track
+    window's banded Cholesky factor U (``fac`` [n, u + 1]: LAPACK's upper band storage, transposed,
+    ``fac[j, u + i - j] = U[i, j]``): the largest d with a nonzero U[i, i + d] in it (0 for none); the kernel's
+    substitutions leave out the rest of the shared band. The factor is the window's for good (the window's
+    matrices do not change when it moves, nothing factorises again), so this is read once, when the kernel is
+    bound."""
     fac = np.asarray(fac, dtype=np.float64)
     n, u = fac.shape[0], fac.shape[1] - 1
-    rows = np.zeros((n, u))
-    for d in range(1, u + 1):
-        rows[:n - d, d - 1] = fac[d:, u - d]
     band = []
     for lo, hi in ((0, nv), (nv, n)):
-        nz = np.flatnonzero(np.any(rows[lo:hi] != 0.0, axis=0))
-        band.append(int(nz[-1]) + 1 if nz.size else 0)
-    return rows, band
+        b = 0
+        for d in range(1, u + 1):  # U[i, i + d] = fac[i + d, u - d], i and i + d in the block
+            if np.any(fac[lo + d:hi, u - d] != 0.0):
+                b = d
+        band.append(b)
+    return band
 
 
 def rhs_operator_rows(indptr, indices, data, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -323,9 +323,7 @@ class TrackKernel:
             setattr(s, name, float(kw[name]))
         for name in ("corr", "update", "herm", "fac", "inv_diag", "tab", "irr"):
             setattr(s, name, _ptr(k, kw[name], d))
-        rows, band = factor_rows(kw["fac"], int(kw["nv"]))
-        s.fac_rows = _ptr(k, rows, d)
-        s.band[:] = band
+        s.band[:] = factor_bands(kw["fac"], int(kw["nv"]))
         order, rowptr, cols, vals = rhs_operator_rows(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
         s.a_rows, s.a_rowptr, s.a_cols = (_ptr(k, a, np.int32) for a in (order, rowptr, cols))
         s.a_vals = _ptr(k, vals, d)

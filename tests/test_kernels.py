@@ -99,7 +99,7 @@ def test_kernels_reproduce_the_numpy_reference_over_3_s_of_the_papers_case(scena
 
 def test_the_track_kernels_layouts_of_its_operator_and_factor_hold_them_exactly():
     """:func:`kernels.rhs_operator_rows` (the three blocks on one pattern, rows ordered by their count) and
-    :func:`kernels.factor_rows` (the factor by rows, each plane's bandwidth) rebuild what they were made from."""
+    :func:`kernels.factor_bands` (each plane's bandwidth in the shared band) hold what they were made from."""
     import scipy.linalg as sla
     import scipy.sparse as sp
 
@@ -125,12 +125,8 @@ def test_the_track_kernels_layouts_of_its_operator_and_factor_hold_them_exactly(
     for d in range(u + 1):
         ab[u - d, d:] = np.diag(K, d)
     fac = sla.cholesky_banded(ab, lower=False)
-    U = sla.cholesky(K)
-    fr, band = kernels.factor_rows(fac.T, nv)
-    assert band == [u, bl]
-    for d in range(1, u + 1):
-        np.testing.assert_allclose(fr[:n - d, d - 1], np.diag(U, d), rtol=1e-12, atol=1e-14)
-        assert not fr[n - d:, d - 1].any()
+    assert kernels.factor_bands(fac.T, nv) == [u, bl]
+    assert kernels.factor_bands(fac.T, n) == [u, 0]
 
 
 def test_the_track_kernels_substitutions_with_other_bands_reproduce_the_reference(monkeypatch):

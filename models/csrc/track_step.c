@@ -4,7 +4,7 @@
  * the published rail model), in the same order as the numpy reference, on the reference's own arrays; within
  * the HHT step's product and banded solve the sums are taken in another order (for speed: independent sums,
  * the farther terms of a substitution first), on operands models/kernels.py TrackKernel derives once from the
- * window's (the operator's three blocks on one pattern, its rows by their count of entries; the factor by rows).
+ * window's (the operator's three blocks on one pattern, its rows by their count of entries; each plane's band).
  *
  * railcosim_track_step returns 0 when it did the step, 1 when the step needs the reference (the first step
  * after the static initialisation, a correction near a window end, an axle off the track or off the
@@ -57,7 +57,6 @@ typedef struct {
     const int* a_cols;     /* has the columns a_cols[a_rowptr[t] .. a_rowptr[t + 1]) in 0..n-1, each with its three */
     const double* a_vals;  /* entries [nnz][3] (A_v, A_a, -K; 0 where a block has none) */
     const double* fac;     /* K_hat = U^T U, banded Cholesky factor, LAPACK upper storage by columns [n][u + 1] */
-    const double* fac_rows; /* U by rows off the diagonal [n][u]: fac_rows[j][d - 1] = U[j][j + d] */
     const double* inv_diag; /* [n] its diagonal's reciprocals */
     int band[2];           /* U's half-bandwidth in each plane (<= u_band: the lateral block's is less) */
     const double* tab;     /* [2D + 1][24][32] */
@@ -127,41 +126,52 @@ static inline double fwd_row(const double* restrict ab, const double* restrict r
     return ((b[j] - dot2(col - m, b + j - m, m - 1)) - col[-1] * prev) * rd[j];
 }
 
-/* row j of U x = y: rest rows after it in its plane (band B), prev = x[j + 1] */
-static inline double bwd_row(const double* restrict fr, const double* restrict rd, const double* restrict b, int u,
-                             int j, int rest, int B, double prev) {
-    const double* restrict row = fr + (size_t)j * u;  /* row[d - 1] = U[j][j + d] */
-    if (rest >= B && B > 0)  /* the full band */
-        return ((b[j] - dot2(row + 1, b + j + 2, B - 1)) - row[0] * prev) * rd[j];
-    const int m = rest < B ? rest : B;  /* rows j + 1 .. j + m */
-    if (m == 0) return b[j] * rd[j];
-    return ((b[j] - dot2(row + 1, b + j + 2, m - 1)) - row[0] * prev) * rd[j];
+/* sum of a[t * st] * x[t], t = 0..cnt-1, in two independent sums (even and odd t) */
+static inline double dot2s(const double* restrict a, int st, const double* restrict x, int cnt) {
+    double s0 = 0.0, s1 = 0.0;
+    int t = 0;
+    for (; t + 1 < cnt; t += 2) {
+        s0 += a[t * st] * x[t];
+        s1 += a[(t + 1) * st] * x[t + 1];
+    }
+    if (t < cnt) s0 += a[t * st] * x[t];
+    return s0 + s1;
 }
 
-static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int B0, const int B1);
+/* row j of U x = y: rest rows after it in its plane (band B), prev = x[j + 1]; U's row j from the storage by
+ * columns, U[j][j + d] = fac[j + d][u - d] = (fac[j] + u)[d u] (stride u) */
+static inline double bwd_row(const double* restrict ab, const double* restrict rd, const double* restrict b, int u,
+                             int j, int rest, int B, double prev) {
+    const double* restrict row = ab + (size_t)j * (u + 1) + u;  /* row[d u] = U[j][j + d] */
+    if (rest >= B && B > 0)  /* the full band */
+        return ((b[j] - dot2s(row + 2 * u, u, b + j + 2, B - 1)) - row[u] * prev) * rd[j];
+    const int m = rest < B ? rest : B;  /* rows j + 1 .. j + m */
+    if (m == 0) return b[j] * rd[j];
+    return ((b[j] - dot2s(row + 2 * u, u, b + j + 2, m - 1)) - row[u] * prev) * rd[j];
+}
+
+static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int u, const int B0, const int B1);
 
 static void pbtrs_upper(const TrkStep* s, double* restrict b) {
     /* the track model's bands (8 vertical and 5 lateral DOF a station: 9 and 6) with the bands known to the
      * compiler (the full band's sums unrolled), any other with them read */
-    if (s->band[0] == 9 && s->band[1] == 6)
-        pbtrs_bands(s, b, 9, 6);
+    if (s->u_band == 9 && s->band[0] == 9 && s->band[1] == 6)
+        pbtrs_bands(s, b, 9, 9, 6);
     else
-        pbtrs_bands(s, b, s->band[0], s->band[1]);
+        pbtrs_bands(s, b, s->u_band, s->band[0], s->band[1]);
 }
 
-static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int B0, const int B1) {
+static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int u, const int B0, const int B1) {
     /* b <- K_hat^-1 b, K_hat = U^T U: U^T y = b, then U x = y, U in LAPACK upper band storage by columns
-     * (fac[j][u + i - j] = U[i][j], i <= j: the forward substitution's operand, contiguous) and by rows off the
-     * diagonal (fac_rows: the backward one's), with the reciprocals of the diagonal in inv_diag. Each row's
-     * value is its right-hand side less the sum of the products with the values solved before it, the farther
-     * ones first (two independent sums) and the nearest (the value just solved, carried in a register) last, so
-     * that only the last product, difference and scaling wait for the previous row. The two planes are
-     * independent blocks of the one band (vertical rows 0..nv-1, lateral nv..n-1), each with its own bandwidth
-     * (band; U is zero beyond it, the lateral block's band is padded in the shared storage): their
-     * substitutions are interleaved, two independent chains, the longer plane's rest alone. */
-    const int u = s->u_band;
+     * (fac[j][u + i - j] = U[i][j], i <= j: the forward substitution's operand contiguous, the backward one's
+     * at stride u), with the reciprocals of the diagonal in inv_diag. Each row's value is its right-hand side
+     * less the sum of the products with the values solved before it, the farther ones first (two independent
+     * sums) and the nearest (the value just solved, carried in a register) last, so that only the last product,
+     * difference and scaling wait for the previous row. The two planes are independent blocks of the one band
+     * (vertical rows 0..nv-1, lateral nv..n-1), each with its own bandwidth (band; U is zero beyond it, the
+     * lateral block's band is padded in the shared storage): their substitutions are interleaved, two
+     * independent chains, the longer plane's rest alone. */
     const double* restrict ab = s->fac;
-    const double* restrict fr = s->fac_rows;
     const double* restrict rd = s->inv_diag;
     const int N0 = s->nv, N1 = s->n - s->nv;
     const int lo1 = N0, nmin = N0 < N1 ? N0 : N1;
@@ -175,11 +185,11 @@ static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int B
     }
     for (; jj < N0; jj++) b[jj] = p0 = fwd_row(ab, rd, b, u, jj, jj, B0, p0);
     for (; jj < N1; jj++) b[lo1 + jj] = p1 = fwd_row(ab, rd, b, u, lo1 + jj, jj, B1, p1);
-    for (jj = N0 - 1; jj >= nmin; jj--) b[jj] = p0 = bwd_row(fr, rd, b, u, jj, N0 - 1 - jj, B0, p0); /* U x = y */
-    for (jj = N1 - 1; jj >= nmin; jj--) b[lo1 + jj] = p1 = bwd_row(fr, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
+    for (jj = N0 - 1; jj >= nmin; jj--) b[jj] = p0 = bwd_row(ab, rd, b, u, jj, N0 - 1 - jj, B0, p0); /* U x = y */
+    for (jj = N1 - 1; jj >= nmin; jj--) b[lo1 + jj] = p1 = bwd_row(ab, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
     for (jj = nmin - 1; jj >= 0; jj--) {
-        const double v0 = bwd_row(fr, rd, b, u, jj, N0 - 1 - jj, B0, p0);
-        const double v1 = bwd_row(fr, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
+        const double v0 = bwd_row(ab, rd, b, u, jj, N0 - 1 - jj, B0, p0);
+        const double v1 = bwd_row(ab, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
         b[jj] = p0 = v0;
         b[lo1 + jj] = p1 = v1;
     }
