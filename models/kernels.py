@@ -10,8 +10,8 @@ holds the two to 1e-10 over seconds of the paper's case; ``benchmarks/bench_kern
 
 The track's kernel takes some sums in another order than the reference (which rounds otherwise, in the last
 digits): the right-hand side's product on operands :class:`TrackKernel` derives once from the window's
-(:func:`rhs_operator_rows`: the three blocks on one pattern, three independent sums a row, the rows by their
-count of entries) and the banded substitutions the farther terms first, each plane with its own bandwidth
+(:func:`rhs_operator_stencils`: the three blocks on one pattern, three independent sums a row, the rows that
+are the same as stencils) and the banded substitutions the farther terms first, each plane with its own bandwidth
 (:func:`factor_bands`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
 loops are compiled twice with GCC (``target_clones``: an AVX2 clone, picked at load time where the machine has
 it, and the baseline x86-64 one); neither uses FMA, so both give the same results.
@@ -192,8 +192,8 @@ class TrkStep(ctypes.Structure):
                [(n, _P) for n in ("u", "i_x", "i_vx", "i_F", "y", "o_motion", "o_model", "S", "F", "f_held", "ctl",
                                   "pt_base")] + \
                [("corr_ops", _P * 2), ("corr_z", _P * 2)] + \
-               [(n, _P) for n in ("corr", "update", "herm", "a_rows", "a_rowptr", "a_cols", "a_vals", "fac",
-                                  "inv_diag")] + [("band", _I * 2)] + [(n, _P) for n in ("tab", "irr", "work")]
+               [(n, _P) for n in ("corr", "update", "herm", "a_tptr", "a_offs", "a_vals", "a_rptr", "a_rows",
+                                  "fac", "inv_diag")] + [("band", _I * 2), ("a_nt", _I)] + [(n, _P) for n in ("tab", "irr", "work")]
 
 
 class RigStep(ctypes.Structure):
@@ -282,13 +282,16 @@ def factor_bands(fac, nv: int) -> list[int]:
     return band
 
 
-def rhs_operator_rows(indptr, indices, data, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def rhs_operator_stencils(indptr, indices, data, n: int):
     """The track's CSR right-hand-side operator ``[A_v A_a -K]`` (n x 3n) by rows on one pattern for its three
-    blocks (the union of theirs; a block without an entry there holds 0), the rows ordered by their count of
-    entries (stable): ``(rows [n], rowptr [n + 1], cols [nnz], vals [nnz, 3])``, the row at each place t, its
-    columns ``cols[rowptr[t]:rowptr[t + 1]]`` and their three entries. The kernel loads one column index for the
-    three products (the blocks of the track's operator share their pattern, to the explicit zeros of K), and
-    takes each run of rows with the same count in one loop of known length."""
+    blocks (the union of theirs; a block without an entry there holds 0), as stencils: the rows with the same
+    entries (bit for bit) at the same column offsets share one (the track is uniform: a DOF's rows at all inner
+    stations of the window are the same). ``(tptr [T + 1], offs [E], vals [E, 3], rptr [T + 1], rows [n])``:
+    stencil t has the column offsets (column - row) ``offs[tptr[t]:tptr[t + 1]]``, ascending, with their three
+    entries, and is the rows ``rows[rptr[t]:rptr[t + 1]]``; the stencils are ordered by their count of entries.
+    The kernel loads one offset for the three products (the blocks of the track's operator share their pattern,
+    to the explicit zeros of K), takes each stencil's rows in one loop of known length, and its operand is a
+    few kilobytes instead of the whole operator."""
     indptr, indices = np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64)
     if indptr.shape != (n + 1,) or (indices.size and (indices.min() < 0 or indices.max() >= 3 * n)):
         raise ValueError("the track window's rhs operator is not n x 3n")
@@ -297,15 +300,22 @@ def rhs_operator_rows(indptr, indices, data, n: int) -> tuple[np.ndarray, np.nda
     key, at = np.unique(row_of * n + col, return_inverse=True)
     vals = np.zeros((key.size, 3))
     np.add.at(vals, (at, block), np.asarray(data, dtype=np.float64))
-    if key.size >= 2**31:
-        raise ValueError("the track window's rhs operator is too large for int32 indices")
     start = np.searchsorted(key // n, np.arange(n + 1))
-    count = np.diff(start)
-    rows = np.argsort(count, kind="stable")
-    take = np.concatenate([np.arange(start[i], start[i + 1]) for i in rows]) if key.size else np.zeros(0, np.int64)
-    rowptr = np.concatenate(([0], np.cumsum(count[rows])))
-    return (rows.astype(np.int32), rowptr.astype(np.int32), (key[take] % n).astype(np.int32),
-            np.ascontiguousarray(vals[take]))
+    stencils: dict[bytes, list[int]] = {}
+    entries = {}
+    for i in range(n):
+        offs = (key[start[i]:start[i + 1]] % n - i).astype(np.int32)
+        v = np.ascontiguousarray(vals[start[i]:start[i + 1]])
+        sig = offs.tobytes() + b"|" + v.tobytes()
+        stencils.setdefault(sig, []).append(i)
+        entries[sig] = (offs, v)
+    order = sorted(stencils, key=lambda sig: (len(entries[sig][0]), stencils[sig][0]))
+    tptr = np.concatenate(([0], np.cumsum([len(entries[sig][0]) for sig in order]))).astype(np.int32)
+    rptr = np.concatenate(([0], np.cumsum([len(stencils[sig]) for sig in order]))).astype(np.int32)
+    offs = np.concatenate([entries[sig][0] for sig in order] or [np.zeros(0, np.int32)]).astype(np.int32)
+    v = np.concatenate([entries[sig][1] for sig in order] or [np.zeros((0, 3))])
+    rows = np.concatenate([stencils[sig] for sig in order] or [np.zeros(0, np.int64)]).astype(np.int32)
+    return tptr, offs, np.ascontiguousarray(v, dtype=np.float64), rptr, rows
 
 
 class TrackKernel:
@@ -324,9 +334,9 @@ class TrackKernel:
         for name in ("corr", "update", "herm", "fac", "inv_diag", "tab", "irr"):
             setattr(s, name, _ptr(k, kw[name], d))
         s.band[:] = factor_bands(kw["fac"], int(kw["nv"]))
-        order, rowptr, cols, vals = rhs_operator_rows(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
-        s.a_rows, s.a_rowptr, s.a_cols = (_ptr(k, a, np.int32) for a in (order, rowptr, cols))
-        s.a_vals = _ptr(k, vals, d)
+        tptr, offs, vals, rptr, rows = rhs_operator_stencils(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
+        s.a_tptr, s.a_offs, s.a_rptr, s.a_rows = (_ptr(k, a, np.int32) for a in (tptr, offs, rptr, rows))
+        s.a_vals, s.a_nt = _ptr(k, vals, d), len(tptr) - 1
         for name in ("i_x", "i_vx", "i_F", "o_motion", "o_model", "pt_base"):
             setattr(s, name, _ptr(k, kw[name], i))
         s.corr_ops[0], s.corr_ops[1] = (_ptr(k, a, d) for a in kw["corr_ops"])

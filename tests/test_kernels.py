@@ -98,22 +98,26 @@ def test_kernels_reproduce_the_numpy_reference_over_3_s_of_the_papers_case(scena
 
 
 def test_the_track_kernels_layouts_of_its_operator_and_factor_hold_them_exactly():
-    """:func:`kernels.rhs_operator_rows` (the three blocks on one pattern, rows ordered by their count) and
+    """:func:`kernels.rhs_operator_stencils` (the three blocks on one pattern, the rows that are the same as one
+    stencil) and
     :func:`kernels.factor_bands` (each plane's bandwidth in the shared band) hold what they were made from."""
     import scipy.linalg as sla
     import scipy.sparse as sp
 
     rng = np.random.default_rng(3)
     n, nv = 40, 24
-    blocks = [sp.random(n, n, density=0.15, random_state=rng, format="csr") for _ in range(3)]
+    first = sp.diags((np.arange(n) < 8).astype(float))  # rows of their own: the first 8, the last 2
+    blocks = [first @ sp.random(n, n, density=0.15, random_state=rng, format="csr") for _ in range(3)]
     blocks[2] = blocks[2] + sp.eye(n)  # another pattern than the other two
-    A = sp.hstack(blocks, format="csr")
-    rows, rowptr, cols, vals = kernels.rhs_operator_rows(A.indptr, A.indices, A.data, n)
-    assert sorted(rows.tolist()) == list(range(n)) and np.all(np.diff(np.diff(rowptr)) >= 0)
+    stencil = sp.diags([1.5, -2.0, 0.5], [-1, 0, 2], shape=(n, n))  # the others' rows are the same
+    A = sp.hstack([blocks[0] + stencil, blocks[1], blocks[2] + 3 * stencil], format="csr")
+    tptr, offs, vals, rptr, rows = kernels.rhs_operator_stencils(A.indptr, A.indices, A.data, n)
+    assert sorted(rows.tolist()) == list(range(n)) and len(tptr) == len(rptr) and len(tptr) - 1 <= 8 + 2 + 1
     dense = np.zeros((n, 3 * n))
-    for t, i in enumerate(rows):
-        for q in range(rowptr[t], rowptr[t + 1]):
-            dense[i, cols[q] + n * np.arange(3)] += vals[q]
+    for t in range(len(tptr) - 1):
+        for i in rows[rptr[t]:rptr[t + 1]]:
+            for q in range(tptr[t], tptr[t + 1]):
+                dense[i, i + offs[q] + n * np.arange(3)] += vals[q]
     np.testing.assert_array_equal(dense, A.toarray())
     u, bl = 5, 3  # a lateral block of a smaller bandwidth inside the shared band
     K = np.zeros((n, n))

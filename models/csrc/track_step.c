@@ -52,13 +52,20 @@ typedef struct {
     const double* corr;    /* [3][2] */
     const double* update;  /* [3][4] */
     const double* herm;    /* [4][4] */
-    const int* a_rows;     /* [A_v A_a -K] by rows, the three blocks on one pattern (the union of theirs), the rows */
-    const int* a_rowptr;   /* ordered by their count of entries (a_rows [n]: the row at each place t): row a_rows[t] */
-    const int* a_cols;     /* has the columns a_cols[a_rowptr[t] .. a_rowptr[t + 1]) in 0..n-1, each with its three */
-    const double* a_vals;  /* entries [nnz][3] (A_v, A_a, -K; 0 where a block has none) */
+    /* [A_v A_a -K] by rows, the three blocks on one pattern (the union of theirs), as stencils: the rows with the
+     * same entries at the same column offsets (the track is uniform: a DOF's rows at all inner stations) share
+     * one. Stencil t has the offsets a_offs[a_tptr[t] .. a_tptr[t + 1]) (column - row), each with its three
+     * entries a_vals [.][3] (A_v, A_a, -K; 0 where a block has none), and is the rows a_rows[a_rptr[t] ..
+     * a_rptr[t + 1]) */
+    const int* a_tptr;
+    const int* a_offs;
+    const double* a_vals;
+    const int* a_rptr;
+    const int* a_rows;
     const double* fac;     /* K_hat = U^T U, banded Cholesky factor, LAPACK upper storage by columns [n][u + 1] */
     const double* inv_diag; /* [n] its diagonal's reciprocals */
     int band[2];           /* U's half-bandwidth in each plane (<= u_band: the lateral block's is less) */
+    int a_nt;              /* stencils of the rhs operator */
     const double* tab;     /* [2D + 1][24][32] */
     const double* irr;     /* [n_int][8][4] */
     double* work;          /* [2n] */
@@ -219,23 +226,23 @@ CLONES static void apply_correction(double* restrict S0, const double* restrict 
     }
 }
 
-/* rhs[i] = -a F0[i] + (1 + a) F1[i] + ([A_v A_a -K] [V; A; X])[i] for cnt rows i = rows[t] of len entries each
- * (cols, vals: theirs, one after the other): one column index for the three products, three independent sums */
+/* rhs[i] = -a F0[i] + (1 + a) F1[i] + ([A_v A_a -K] [V; A; X])[i] for the cnt rows i = rows[t] of one stencil
+ * (len entries: offs, vals): three independent sums */
 static inline void rhs_rows(double* restrict rhs, const double* restrict F, const double* restrict S0, double a, int n,
-                            const int* restrict rows, const int* restrict cols, const double* restrict vals, int cnt,
+                            const int* restrict rows, int cnt, const int* restrict offs, const double* restrict vals,
                             const int len) {
-    const double* restrict V0 = S0;
-    const double* restrict A0 = S0 + n;
-    const double* restrict X0 = S0 + 2 * (size_t)n;
-    for (int t = 0; t < cnt; t++, cols += len, vals += 3 * (size_t)len) {
+    for (int t = 0; t < cnt; t++) {
+        const int i = rows[t];
+        const double* restrict V0 = S0 + i;
+        const double* restrict A0 = S0 + n + i;
+        const double* restrict X0 = S0 + 2 * (size_t)n + i;
         double av = 0.0, aa = 0.0, ax = 0.0;
         for (int q = 0; q < len; q++) {
-            const int c = cols[q];
+            const int c = offs[q];
             av += vals[3 * q] * V0[c];
             aa += vals[3 * q + 1] * A0[c];
             ax += vals[3 * q + 2] * X0[c];
         }
-        const int i = rows[t];
         rhs[i] = (-a * F[i] + (1.0 + a) * F[n + i]) + ((av + aa) + ax);
     }
 }
@@ -246,23 +253,18 @@ static void hht(const TrkStep* s) {
     double* S1 = s->S + 4 * (size_t)n;
     double* rhs = S0 + 3 * (size_t)n;
     const double a = s->alpha;
-    const int* restrict rows = s->a_rows;
-    const int* restrict rp = s->a_rowptr;
-    for (int t = 0; t < n;) {  /* the runs of rows with the same count of entries */
-        const int len = rp[t + 1] - rp[t];
-        int t1 = t + 1;
-        while (t1 < n && rp[t1 + 1] - rp[t1] == len) t1++;
-        const int* restrict r = rows + t;
-        const int* restrict c = s->a_cols + rp[t];
-        const double* restrict v = s->a_vals + 3 * (size_t)rp[t];
+    for (int t = 0; t < s->a_nt; t++) {
+        const int len = s->a_tptr[t + 1] - s->a_tptr[t], cnt = s->a_rptr[t + 1] - s->a_rptr[t];
+        const int* restrict r = s->a_rows + s->a_rptr[t];
+        const int* restrict o = s->a_offs + s->a_tptr[t];
+        const double* restrict v = s->a_vals + 3 * (size_t)s->a_tptr[t];
         switch (len) {  /* the common counts with the count known to the compiler (the loop unrolled) */
 #define RUN(L) \
-    case L: rhs_rows(rhs, s->F, S0, a, n, r, c, v, t1 - t, L); break;
+    case L: rhs_rows(rhs, s->F, S0, a, n, r, cnt, o, v, L); break;
         RUN(1) RUN(2) RUN(3) RUN(4) RUN(5) RUN(6) RUN(7) RUN(8) RUN(9) RUN(10) RUN(11) RUN(12)
 #undef RUN
-        default: rhs_rows(rhs, s->F, S0, a, n, r, c, v, t1 - t, len);
+        default: rhs_rows(rhs, s->F, S0, a, n, r, cnt, o, v, len);
         }
-        t = t1;
     }
     pbtrs_upper(s, rhs);
     newmark_update(S1, S0, s->update, n);
