@@ -11,8 +11,8 @@ holds the two to 1e-10 over seconds of the paper's case; ``benchmarks/bench_kern
 The track's kernel takes some sums in another order than the reference (which rounds otherwise, in the last
 digits): the right-hand side's product on operands :class:`TrackKernel` derives once from the window's
 (:func:`rhs_operator_stencils`: the three blocks on one pattern, three independent sums a row, the rows that
-are the same as stencils) and the banded substitutions the farther terms first, each plane with its own bandwidth
-(:func:`factor_bands`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
+are the same as stencils) and the banded substitutions the farther terms first, each plane with its own
+bandwidth (:func:`factor_bands`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
 loops are compiled twice with GCC (``target_clones``: an AVX2 clone, picked at load time where the machine has
 it, and the baseline x86-64 one); neither uses FMA, so both give the same results.
 

@@ -4,7 +4,7 @@
  * the published rail model), in the same order as the numpy reference, on the reference's own arrays; within
  * the HHT step's product and banded solve the sums are taken in another order (for speed: independent sums,
  * the farther terms of a substitution first), on operands models/kernels.py TrackKernel derives once from the
- * window's (the operator's three blocks on one pattern, its rows by their count of entries; each plane's band).
+ * window's (the operator's three blocks on one pattern, its equal rows as stencils; each plane's band).
  *
  * railcosim_track_step returns 0 when it did the step, 1 when the step needs the reference (the first step
  * after the static initialisation, a correction near a window end, an axle off the track or off the
