@@ -1,11 +1,20 @@
 """Compiled kernels of the vehicle's and the track's predictive macro step (C, loaded with ctypes).
 
 The sources are ``models/csrc/vehicle_step.c`` and ``models/csrc/track_step.c`` (which also holds the rigid
-track's step, :class:`RigidKernel`): the same formulas, in the same order, as the numpy reference (:meth:`VehicleDynamics._advance_predictive
+track's step, :class:`RigidKernel`): the same formulas, in the same order (but for the track's sums, below), as
+the numpy reference (:meth:`VehicleDynamics._advance_predictive
 <railcosim.models.vehicle_dynamics.VehicleDynamics._advance_predictive>`, :meth:`TrackWindow.step_predictive
 <railcosim.models.track_dynamics.TrackWindow.step_predictive>` with what ``TrackSubsystem.do_step`` does around
 it), working on the reference's own preallocated arrays, one call per macro step. ``tests/test_kernels.py``
 holds the two to 1e-10 over seconds of the paper's case; ``benchmarks/bench_kernels.py`` times them.
+
+The track's kernel takes some sums in another order than the reference (which rounds otherwise, in the last
+digits): the right-hand side's product on operands :class:`TrackKernel` derives once from the window's
+(:func:`rhs_operator_stencils`: the three blocks on one pattern, three independent sums a row, the rows that
+are the same as stencils) and the banded substitutions the farther terms first, each plane with its own
+bandwidth (:func:`factor_bands`; the window's factor is fixed: its matrices do not change when it moves). Its vectorised
+loops are compiled twice with GCC (``target_clones``: an AVX2 clone, picked at load time where the machine has
+it, and the baseline x86-64 one); neither uses FMA, so both give the same results.
 
 Why C through ctypes (measured, ``docs/studies/kernels.md``): it needs a C compiler where the library is built
 and nothing at all where it runs (no Python headers, no new package in the FMU host: the host requirement
@@ -186,8 +195,8 @@ class TrkStep(ctypes.Structure):
                [(n, _P) for n in ("u", "i_x", "i_vx", "i_F", "y", "o_motion", "o_model", "S", "F", "f_held", "ctl",
                                   "pt_base")] + \
                [("corr_ops", _P * 2), ("corr_z", _P * 2)] + \
-               [(n, _P) for n in ("corr", "update", "herm", "a_indptr", "a_indices", "a_data", "fac", "inv_diag",
-                                  "tab", "irr", "work")]
+               [(n, _P) for n in ("corr", "update", "herm", "a_tptr", "a_offs", "a_vals", "a_rptr", "a_rows",
+                                  "fac", "inv_diag")] + [("band", _I * 2), ("a_nt", _I)] + [(n, _P) for n in ("tab", "irr", "work")]
 
 
 class RigStep(ctypes.Structure):
@@ -257,6 +266,61 @@ class VehicleKernel:
         return self._fn(self._arg)
 
 
+def factor_bands(fac, nv: int) -> list[int]:
+    """The half-bandwidth of each plane's block (vertical rows ``0 .. nv - 1``, lateral the rest) of the track
+    window's banded Cholesky factor U (``fac`` [n, u + 1]: LAPACK's upper band storage, transposed,
+    ``fac[j, u + i - j] = U[i, j]``): the largest d with a nonzero U[i, i + d] in it (0 for none); the kernel's
+    substitutions leave out the rest of the shared band. The factor is the window's for good (the window's
+    matrices do not change when it moves, nothing factorises again), so this is read once, when the kernel is
+    bound."""
+    fac = np.asarray(fac, dtype=np.float64)
+    n, u = fac.shape[0], fac.shape[1] - 1
+    band = []
+    for lo, hi in ((0, nv), (nv, n)):
+        b = 0
+        for d in range(1, u + 1):  # U[i, i + d] = fac[i + d, u - d], i and i + d in the block
+            if np.any(fac[lo + d:hi, u - d] != 0.0):
+                b = d
+        band.append(b)
+    return band
+
+
+def rhs_operator_stencils(indptr, indices, data, n: int):
+    """The track's CSR right-hand-side operator ``[A_v A_a -K]`` (n x 3n) by rows on one pattern for its three
+    blocks (the union of theirs; a block without an entry there holds 0), as stencils: the rows with the same
+    entries (bit for bit) at the same column offsets share one (the track is uniform: a DOF's rows at all inner
+    stations of the window are the same). ``(tptr [T + 1], offs [E], vals [E, 3], rptr [T + 1], rows [n])``:
+    stencil t has the column offsets (column - row) ``offs[tptr[t]:tptr[t + 1]]``, ascending, with their three
+    entries, and is the rows ``rows[rptr[t]:rptr[t + 1]]``; the stencils are ordered by their count of entries.
+    The kernel loads one offset for the three products (the blocks of the track's operator share their pattern,
+    to the explicit zeros of K), takes each stencil's rows in one loop of known length, and its operand is a
+    few kilobytes instead of the whole operator."""
+    indptr, indices = np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64)
+    if indptr.shape != (n + 1,) or (indices.size and (indices.min() < 0 or indices.max() >= 3 * n)):
+        raise ValueError("the track window's rhs operator is not n x 3n")
+    row_of = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    block, col = np.divmod(indices, n)
+    key, at = np.unique(row_of * n + col, return_inverse=True)
+    vals = np.zeros((key.size, 3))
+    np.add.at(vals, (at, block), np.asarray(data, dtype=np.float64))
+    start = np.searchsorted(key // n, np.arange(n + 1))
+    stencils: dict[bytes, list[int]] = {}
+    entries = {}
+    for i in range(n):
+        offs = (key[start[i]:start[i + 1]] % n - i).astype(np.int32)
+        v = np.ascontiguousarray(vals[start[i]:start[i + 1]])
+        sig = offs.tobytes() + b"|" + v.tobytes()
+        stencils.setdefault(sig, []).append(i)
+        entries[sig] = (offs, v)
+    order = sorted(stencils, key=lambda sig: (len(entries[sig][0]), stencils[sig][0]))
+    tptr = np.concatenate(([0], np.cumsum([len(entries[sig][0]) for sig in order]))).astype(np.int32)
+    rptr = np.concatenate(([0], np.cumsum([len(stencils[sig]) for sig in order]))).astype(np.int32)
+    offs = np.concatenate([entries[sig][0] for sig in order] or [np.zeros(0, np.int32)]).astype(np.int32)
+    v = np.concatenate([entries[sig][1] for sig in order] or [np.zeros((0, 3))])
+    rows = np.concatenate([stencils[sig] for sig in order] or [np.zeros(0, np.int64)]).astype(np.int32)
+    return tptr, offs, np.ascontiguousarray(v, dtype=np.float64), rptr, rows
+
+
 class TrackKernel:
     """The compiled predictive step bound to one track window's arrays (built by the track subsystem)."""
 
@@ -270,14 +334,14 @@ class TrackKernel:
             getattr(s, name)[:] = [int(v) for v in kw[name]]
         for name in ("h", "spacing", "lead", "length_m", "alpha", "c0", "c1", "irr_x0", "irr_x_end", "irr_dx"):
             setattr(s, name, float(kw[name]))
-        for name in ("corr", "update", "herm", "a_data", "fac", "inv_diag", "tab", "irr"):
+        for name in ("corr", "update", "herm", "fac", "inv_diag", "tab", "irr"):
             setattr(s, name, _ptr(k, kw[name], d))
+        s.band[:] = factor_bands(kw["fac"], int(kw["nv"]))
+        tptr, offs, vals, rptr, rows = rhs_operator_stencils(kw["a_indptr"], kw["a_indices"], kw["a_data"], int(kw["n"]))
+        s.a_tptr, s.a_offs, s.a_rptr, s.a_rows = (_ptr(k, a, np.int32) for a in (tptr, offs, rptr, rows))
+        s.a_vals, s.a_nt = _ptr(k, vals, d), len(tptr) - 1
         for name in ("i_x", "i_vx", "i_F", "o_motion", "o_model", "pt_base"):
             setattr(s, name, _ptr(k, kw[name], i))
-        for name in ("a_indptr", "a_indices"):  # int32, as scipy keeps them (no wider copy in the cache)
-            if int(np.max(kw[name], initial=0)) >= 2**31:
-                raise ValueError("the track window's CSR operator is too large for int32 indices")
-            setattr(s, name, _ptr(k, kw[name], np.int32))
         s.corr_ops[0], s.corr_ops[1] = (_ptr(k, a, d) for a in kw["corr_ops"])
         s.corr_z[0], s.corr_z[1] = (_ptr(k, a, d) for a in kw["corr_z"])
         self.work = np.zeros(2 * int(kw["n"]))

@@ -49,6 +49,21 @@ def _worst(got: np.ndarray, ref: np.ndarray) -> float:
     return float((np.abs(got - ref).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
 
 
+def _worst_state(got: np.ndarray, ref: np.ndarray, nv: int) -> float:
+    """:func:`_worst` of a track window's state ``S`` [2, 4n] by block: each state's V, A, X and scratch, each
+    plane (vertical DOF ``0 .. nv - 1``, lateral the rest), relative to the block's largest magnitude. (Element
+    by element would compare the far field's values, some 1e-25 of their block's, where any other order of a
+    sum differs in the leading digits, and the kernel's sums are ordered for speed.)"""
+    n = got.shape[1] // 4
+    worst = 0.0
+    for b in range(4):
+        for lo, hi in ((0, nv), (nv, n)):
+            g, r = got[:, b * n + lo:b * n + hi], ref[:, b * n + lo:b * n + hi]
+            scale = np.abs(r).max(axis=1, keepdims=True)
+            worst = max(worst, float((np.abs(g - r) / np.where(scale > 0, scale, 1.0)).max()))
+    return worst
+
+
 def _compiled(comp) -> bool:
     if hasattr(comp, "_kernels"):
         return any(k is not None for k in comp._kernels.values())
@@ -67,6 +82,8 @@ def test_kernels_reproduce_the_numpy_reference_over_3_s_of_the_papers_case(scena
     assert not any(_compiled(c) for c in ref_comps.values())
     assert _compiled(got_comps["vehicle"])
     assert _compiled(got_comps["track"])
+    if scenario == "xu2006.toml":  # the window moved (the kernel's copies of its factor and operator still hold)
+        assert got_comps["track"].origin > 0
     for name, comp in got_comps.items():
         scale = np.abs(ref[name]).max(axis=0)
         rel = np.abs(got[name] - ref[name]).max(axis=0) / np.where(scale > 0, scale, 1.0)
@@ -80,6 +97,65 @@ def test_kernels_reproduce_the_numpy_reference_over_3_s_of_the_papers_case(scena
     assert 3e5 < fy.sum(axis=1).mean() < 5e5  # the wheels carry the car's ~4e5 N: the case is the real one
 
 
+def test_the_track_kernels_layouts_of_its_operator_and_factor_hold_them_exactly():
+    """:func:`kernels.rhs_operator_stencils` (the three blocks on one pattern, the rows that are the same as one
+    stencil) and
+    :func:`kernels.factor_bands` (each plane's bandwidth in the shared band) hold what they were made from."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    n, nv = 40, 24
+    first = sp.diags((np.arange(n) < 8).astype(float))  # rows of their own: the first 8, the last 2
+    blocks = [first @ sp.random(n, n, density=0.15, random_state=rng, format="csr") for _ in range(3)]
+    blocks[2] = blocks[2] + sp.eye(n)  # another pattern than the other two
+    stencil = sp.diags([1.5, -2.0, 0.5], [-1, 0, 2], shape=(n, n))  # the others' rows are the same
+    A = sp.hstack([blocks[0] + stencil, blocks[1], blocks[2] + 3 * stencil], format="csr")
+    tptr, offs, vals, rptr, rows = kernels.rhs_operator_stencils(A.indptr, A.indices, A.data, n)
+    assert sorted(rows.tolist()) == list(range(n)) and len(tptr) == len(rptr) and len(tptr) - 1 <= 8 + 2 + 1
+    dense = np.zeros((n, 3 * n))
+    for t in range(len(tptr) - 1):
+        for i in rows[rptr[t]:rptr[t + 1]]:
+            for q in range(tptr[t], tptr[t + 1]):
+                dense[i, i + offs[q] + n * np.arange(3)] += vals[q]
+    np.testing.assert_array_equal(dense, A.toarray())
+    u, bl = 5, 3  # a lateral block of a smaller bandwidth inside the shared band
+    K = np.zeros((n, n))
+    for lo, hi, b in ((0, nv, u), (nv, n, bl)):
+        for d in range(b + 1):
+            K[range(lo, hi - d), range(lo + d, hi)] = rng.uniform(0.1, 1.0, hi - lo - d)
+    K = K + K.T + 4 * u * np.eye(n)
+    ab = np.zeros((u + 1, n))
+    for d in range(u + 1):
+        ab[u - d, d:] = np.diag(K, d)
+    fac = sla.cholesky_banded(ab, lower=False)
+    assert kernels.factor_bands(fac.T, nv) == [u, bl]
+    assert kernels.factor_bands(fac.T, n) == [u, 0]
+
+
+def test_the_track_kernels_substitutions_with_other_bands_reproduce_the_reference(monkeypatch):
+    """The banded substitutions for bands other than the track model's (9, 6), which the kernel has unrolled:
+    the lateral band given as the shared 9 (U's entries beyond 6 are zeros) takes the general path."""
+    assert kernels.library() is not None, kernels.status()
+    scen = load_scenario(ROOT / "scenarios" / "xu2006.toml", ["simulation.stop_time_s=0.3", "assessment.transient_s=0.0"])
+    out = {}
+    for impl in ("numpy", "compiled"):
+        monkeypatch.setenv(kernels.KERNELS_ENV, impl)
+        comps = build_components(scen, "in-process", None)
+        ex = Execution(build_system(scen, comps), make_master(scen), scen.step_size_s, t0=scen.start_time_s)
+        ex.initialize()
+        tr = {c.name: c for c in comps}["track"]
+        if impl == "compiled":
+            assert list(tr._kernel._s.band) == [9, 6]
+            tr._kernel._s.band[1] = tr._kernel._s.u_band
+        out[impl] = []
+        for _ in range(250):
+            ex.step()
+            out[impl].append(tr._y.copy())
+        ex.terminate()
+    assert _worst(np.array(out["compiled"]), np.array(out["numpy"])) <= REL_TOL
+
+
 def test_a_track_step_the_kernel_hands_back_runs_the_reference(monkeypatch):
     """The first step after the static initialisation is the reference's (static correction): the kernel hands
     it back untouched, and the state after it equals the reference's."""
@@ -91,7 +167,7 @@ def test_a_track_step_the_kernel_hands_back_runs_the_reference(monkeypatch):
     tr = got_comps["track"]
     assert tr._kernel is not None and not tr.first
     assert _worst(got["track"], ref["track"]) <= REL_TOL
-    assert _worst(tr.win.S, ref_comps["track"].win.S) <= REL_TOL
+    assert _worst_state(tr.win.S, ref_comps["track"].win.S, tr.win.nv) <= REL_TOL
 
 
 def test_numpy_requested_is_stated_and_the_subsystems_run_the_reference(monkeypatch):

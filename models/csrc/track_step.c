@@ -1,7 +1,10 @@
 /* The track window's predictive macro step, compiled: models/track_dynamics.py TrackWindow.step_predictive
  * on its common path (local influence columns, no static first step) with what TrackSubsystem.do_step does
  * around it (axle positions, window placement and shift, Hermite points, rail-head values, irregularities,
- * the published rail model), in the same order as the numpy reference, on the reference's own arrays.
+ * the published rail model), in the same order as the numpy reference, on the reference's own arrays; within
+ * the HHT step's product and banded solve the sums are taken in another order (for speed: independent sums,
+ * the farther terms of a substitution first), on operands models/kernels.py TrackKernel derives once from the
+ * window's (the operator's three blocks on one pattern, its equal rows as stencils; each plane's band).
  *
  * railcosim_track_step returns 0 when it did the step, 1 when the step needs the reference (the first step
  * after the static initialisation, a correction near a window end, an axle off the track or off the
@@ -14,6 +17,14 @@
 typedef ptrdiff_t idx_t;
 
 #define KMAX 64  /* axles */
+
+/* GCC's function multiversioning (an ifunc picks the clone at load time): for the vectorised loops only, and
+ * never FMA (a fused multiply-add would round otherwise than the plain build) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && !defined(RAILCOSIM_NO_CLONES)
+#define CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define CLONES
+#endif
 
 typedef struct {
     int k;                 /* axles */
@@ -41,11 +52,20 @@ typedef struct {
     const double* corr;    /* [3][2] */
     const double* update;  /* [3][4] */
     const double* herm;    /* [4][4] */
-    const int* a_indptr;   /* CSR [n + 1] of [A_v A_a -K] (scipy's int32 indices, as they are) */
-    const int* a_indices;
-    const double* a_data;
-    const double* fac;     /* banded Cholesky factor, LAPACK upper storage by columns [n][u + 1] */
+    /* [A_v A_a -K] by rows, the three blocks on one pattern (the union of theirs), as stencils: the rows with the
+     * same entries at the same column offsets (the track is uniform: a DOF's rows at all inner stations) share
+     * one. Stencil t has the offsets a_offs[a_tptr[t] .. a_tptr[t + 1]) (column - row), each with its three
+     * entries a_vals [.][3] (A_v, A_a, -K; 0 where a block has none), and is the rows a_rows[a_rptr[t] ..
+     * a_rptr[t + 1]) */
+    const int* a_tptr;
+    const int* a_offs;
+    const double* a_vals;
+    const int* a_rptr;
+    const int* a_rows;
+    const double* fac;     /* K_hat = U^T U, banded Cholesky factor, LAPACK upper storage by columns [n][u + 1] */
     const double* inv_diag; /* [n] its diagonal's reciprocals */
+    int band[2];           /* U's half-bandwidth in each plane (<= u_band: the lateral block's is less) */
+    int a_nt;              /* stencils of the rhs operator */
     const double* tab;     /* [2D + 1][24][32] */
     const double* irr;     /* [n_int][8][4] */
     double* work;          /* [2n] */
@@ -90,34 +110,140 @@ static void shift(const TrkStep* s, int stations) {
     }
 }
 
-static void pbtrs_upper(const TrkStep* s, double* b) {
-    /* A = U^T U, U in LAPACK upper band storage, here by columns: fac[j][u + i - j] = U[i][j] (i <= j), with the
-     * reciprocals of the diagonal in inv_diag. The two planes are independent blocks of the one band (vertical
-     * rows 0..nv-1, lateral nv..n-1): their substitutions are interleaved, two independent chains. */
-    const int n = s->n, u = s->u_band, nv = s->nv;
+/* sum of a[t] * x[t], t = 0..cnt-1, in two independent sums (even and odd t) */
+static inline double dot2(const double* restrict a, const double* restrict x, int cnt) {
+    double s0 = 0.0, s1 = 0.0;
+    int t = 0;
+    for (; t + 1 < cnt; t += 2) {
+        s0 += a[t] * x[t];
+        s1 += a[t + 1] * x[t + 1];
+    }
+    if (t < cnt) s0 += a[t] * x[t];
+    return s0 + s1;
+}
+
+/* row j of U^T y = b (jj in its plane, band B), prev = y[j - 1] (kept in a register by the caller) */
+static inline double fwd_row(const double* restrict ab, const double* restrict rd, const double* restrict b, int u,
+                             int j, int jj, int B, double prev) {
+    const double* restrict col = ab + (size_t)j * (u + 1) + u;  /* col[-d] = U[j - d][j] */
+    if (jj >= B && B > 0)  /* the full band (B a constant where the caller knows it) */
+        return ((b[j] - dot2(col - B, b + j - B, B - 1)) - col[-1] * prev) * rd[j];
+    const int m = jj < B ? jj : B;  /* rows j - m .. j - 1 */
+    if (m == 0) return b[j] * rd[j];
+    return ((b[j] - dot2(col - m, b + j - m, m - 1)) - col[-1] * prev) * rd[j];
+}
+
+/* sum of a[t * st] * x[t], t = 0..cnt-1, in two independent sums (even and odd t) */
+static inline double dot2s(const double* restrict a, int st, const double* restrict x, int cnt) {
+    double s0 = 0.0, s1 = 0.0;
+    int t = 0;
+    for (; t + 1 < cnt; t += 2) {
+        s0 += a[t * st] * x[t];
+        s1 += a[(t + 1) * st] * x[t + 1];
+    }
+    if (t < cnt) s0 += a[t * st] * x[t];
+    return s0 + s1;
+}
+
+/* row j of U x = y: rest rows after it in its plane (band B), prev = x[j + 1]; U's row j from the storage by
+ * columns, U[j][j + d] = fac[j + d][u - d] = (fac[j] + u)[d u] (stride u) */
+static inline double bwd_row(const double* restrict ab, const double* restrict rd, const double* restrict b, int u,
+                             int j, int rest, int B, double prev) {
+    const double* restrict row = ab + (size_t)j * (u + 1) + u;  /* row[d u] = U[j][j + d] */
+    if (rest >= B && B > 0)  /* the full band */
+        return ((b[j] - dot2s(row + 2 * u, u, b + j + 2, B - 1)) - row[u] * prev) * rd[j];
+    const int m = rest < B ? rest : B;  /* rows j + 1 .. j + m */
+    if (m == 0) return b[j] * rd[j];
+    return ((b[j] - dot2s(row + 2 * u, u, b + j + 2, m - 1)) - row[u] * prev) * rd[j];
+}
+
+static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int u, const int B0, const int B1);
+
+static void pbtrs_upper(const TrkStep* s, double* restrict b) {
+    /* the track model's bands (8 vertical and 5 lateral DOF a station: 9 and 6) with the bands known to the
+     * compiler (the full band's sums unrolled), any other with them read */
+    if (s->u_band == 9 && s->band[0] == 9 && s->band[1] == 6)
+        pbtrs_bands(s, b, 9, 9, 6);
+    else
+        pbtrs_bands(s, b, s->u_band, s->band[0], s->band[1]);
+}
+
+static inline void pbtrs_bands(const TrkStep* s, double* restrict b, const int u, const int B0, const int B1) {
+    /* b <- K_hat^-1 b, K_hat = U^T U: U^T y = b, then U x = y, U in LAPACK upper band storage by columns
+     * (fac[j][u + i - j] = U[i][j], i <= j: the forward substitution's operand contiguous, the backward one's
+     * at stride u), with the reciprocals of the diagonal in inv_diag. Each row's value is its right-hand side
+     * less the sum of the products with the values solved before it, the farther ones first (two independent
+     * sums) and the nearest (the value just solved, carried in a register) last, so that only the last product,
+     * difference and scaling wait for the previous row. The two planes are independent blocks of the one band
+     * (vertical rows 0..nv-1, lateral nv..n-1), each with its own bandwidth (band; U is zero beyond it, the
+     * lateral block's band is padded in the shared storage): their substitutions are interleaved, two
+     * independent chains, the longer plane's rest alone. */
     const double* restrict ab = s->fac;
     const double* restrict rd = s->inv_diag;
-    const int nl = n - nv, len = nv > nl ? nv : nl;
-    for (int jj = 0; jj < len; jj++) { /* U^T y = b */
-        for (int p = 0; p < 2; p++) {
-            const int lo = p ? nv : 0, j = lo + jj;
-            if (jj >= (p ? nl : nv)) continue;
-            const double* restrict col = ab + (size_t)j * (u + 1);
-            double acc = b[j];
-            const int i0 = j - u > lo ? j - u : lo;
-            for (int i = i0; i < j; i++) acc -= col[u + i - j] * b[i];
-            b[j] = acc * rd[j];
-        }
+    const int N0 = s->nv, N1 = s->n - s->nv;
+    const int lo1 = N0, nmin = N0 < N1 ? N0 : N1;
+    double p0 = 0.0, p1 = 0.0;
+    int jj = 0;
+    for (; jj < nmin; jj++) { /* U^T y = b */
+        const double v0 = fwd_row(ab, rd, b, u, jj, jj, B0, p0);
+        const double v1 = fwd_row(ab, rd, b, u, lo1 + jj, jj, B1, p1);
+        b[jj] = p0 = v0;
+        b[lo1 + jj] = p1 = v1;
     }
-    for (int jj = len - 1; jj >= 0; jj--) { /* U x = y */
-        for (int p = 0; p < 2; p++) {
-            const int hi = p ? n - 1 : nv - 1, j = (p ? nv : 0) + jj;
-            if (jj >= (p ? nl : nv)) continue;
-            double acc = b[j];
-            const int i1 = j + u < hi ? j + u : hi;
-            for (int i = j + 1; i <= i1; i++) acc -= ab[(size_t)i * (u + 1) + u + j - i] * b[i];
-            b[j] = acc * rd[j];
+    for (; jj < N0; jj++) b[jj] = p0 = fwd_row(ab, rd, b, u, jj, jj, B0, p0);
+    for (; jj < N1; jj++) b[lo1 + jj] = p1 = fwd_row(ab, rd, b, u, lo1 + jj, jj, B1, p1);
+    for (jj = N0 - 1; jj >= nmin; jj--) b[jj] = p0 = bwd_row(ab, rd, b, u, jj, N0 - 1 - jj, B0, p0); /* U x = y */
+    for (jj = N1 - 1; jj >= nmin; jj--) b[lo1 + jj] = p1 = bwd_row(ab, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
+    for (jj = nmin - 1; jj >= 0; jj--) {
+        const double v0 = bwd_row(ab, rd, b, u, jj, N0 - 1 - jj, B0, p0);
+        const double v1 = bwd_row(ab, rd, b, u, lo1 + jj, N1 - 1 - jj, B1, p1);
+        b[jj] = p0 = v0;
+        b[lo1 + jj] = p1 = v1;
+    }
+}
+
+/* S1[r] = U[r][0] V + U[r][1] A + U[r][2] X + U[r][3] dX, r = 0..2 (V, A, X at the step's end), S0 = [V A X dX] */
+CLONES static void newmark_update(double* restrict S1, const double* restrict S0, const double* restrict U, int n) {
+    const double* restrict V = S0;
+    const double* restrict A = S0 + n;
+    const double* restrict X = S0 + 2 * (size_t)n;
+    const double* restrict dX = S0 + 3 * (size_t)n;
+    for (int r = 0; r < 3; r++) {
+        const double u0 = U[r * 4], u1 = U[r * 4 + 1], u2 = U[r * 4 + 2], u3 = U[r * 4 + 3];
+        double* restrict out = S1 + (size_t)r * n;
+        for (int i = 0; i < n; i++) out[i] = u0 * V[i] + u1 * A[i] + u2 * X[i] + u3 * dX[i];
+    }
+}
+
+/* S0[r] = S1[r] + (C[r][0] d1 + C[r][1] d0), r = 0..2: the corrected S2 becomes the new S1 */
+CLONES static void apply_correction(double* restrict S0, const double* restrict S1, const double* restrict d1,
+                                    const double* restrict d0, const double* restrict C, int n) {
+    for (int r = 0; r < 3; r++) {
+        const double c0 = C[r * 2], c1 = C[r * 2 + 1];
+        double* restrict out = S0 + (size_t)r * n;
+        const double* restrict in = S1 + (size_t)r * n;
+        for (int i = 0; i < n; i++) out[i] = in[i] + (c0 * d1[i] + c1 * d0[i]);
+    }
+}
+
+/* rhs[i] = -a F0[i] + (1 + a) F1[i] + ([A_v A_a -K] [V; A; X])[i] for the cnt rows i = rows[t] of one stencil
+ * (len entries: offs, vals): three independent sums */
+static inline void rhs_rows(double* restrict rhs, const double* restrict F, const double* restrict S0, double a, int n,
+                            const int* restrict rows, int cnt, const int* restrict offs, const double* restrict vals,
+                            const int len) {
+    for (int t = 0; t < cnt; t++) {
+        const int i = rows[t];
+        const double* restrict V0 = S0 + i;
+        const double* restrict A0 = S0 + n + i;
+        const double* restrict X0 = S0 + 2 * (size_t)n + i;
+        double av = 0.0, aa = 0.0, ax = 0.0;
+        for (int q = 0; q < len; q++) {
+            const int c = offs[q];
+            av += vals[3 * q] * V0[c];
+            aa += vals[3 * q + 1] * A0[c];
+            ax += vals[3 * q + 2] * X0[c];
         }
+        rhs[i] = (-a * F[i] + (1.0 + a) * F[n + i]) + ((av + aa) + ax);
     }
 }
 
@@ -127,18 +253,61 @@ static void hht(const TrkStep* s) {
     double* S1 = s->S + 4 * (size_t)n;
     double* rhs = S0 + 3 * (size_t)n;
     const double a = s->alpha;
-    for (int i = 0; i < n; i++) rhs[i] = -a * s->F[i] + (1.0 + a) * s->F[n + i];
-    for (int i = 0; i < n; i++) {
-        double acc = 0.0;
-        for (int p = s->a_indptr[i]; p < s->a_indptr[i + 1]; p++) acc += s->a_data[p] * S0[s->a_indices[p]];
-        rhs[i] += acc;
+    for (int t = 0; t < s->a_nt; t++) {
+        const int len = s->a_tptr[t + 1] - s->a_tptr[t], cnt = s->a_rptr[t + 1] - s->a_rptr[t];
+        const int* restrict r = s->a_rows + s->a_rptr[t];
+        const int* restrict o = s->a_offs + s->a_tptr[t];
+        const double* restrict v = s->a_vals + 3 * (size_t)s->a_tptr[t];
+        switch (len) {  /* the common counts with the count known to the compiler (the loop unrolled) */
+#define RUN(L) \
+    case L: rhs_rows(rhs, s->F, S0, a, n, r, cnt, o, v, L); break;
+        RUN(1) RUN(2) RUN(3) RUN(4) RUN(5) RUN(6) RUN(7) RUN(8) RUN(9) RUN(10) RUN(11) RUN(12)
+#undef RUN
+        default: rhs_rows(rhs, s->F, S0, a, n, r, cnt, o, v, len);
+        }
     }
     pbtrs_upper(s, rhs);
-    const double* U = s->update;
-    for (int r = 0; r < 3; r++)
-        for (int i = 0; i < n; i++)
-            S1[(size_t)r * n + i] = U[r * 4] * S0[i] + U[r * 4 + 1] * S0[n + i] + U[r * 4 + 2] * S0[2 * (size_t)n + i] +
-                                    U[r * 4 + 3] * S0[3 * (size_t)n + i];
+    newmark_update(S1, S0, s->update, n);
+}
+
+/* [dX1 | dX0] of one axle in one plane: t1 += g^T op[:, :cnt], t0 += g[:8]^T op[:8, cnt:] (the rows of g1 have no
+ * dX0 part; with has_g1 0, g1 is zero and its rows are left out), op [16][2 cnt] by rows. Contiguous and
+ * vectorised along the stations' DOF, eight rows a pass; GCC compiles an AVX2 clone too, chosen when the
+ * machine has it (the same operations, in the same order, on wider vectors: the same results). */
+CLONES static void correct_axle(double* restrict t1, double* restrict t0, const double* restrict op,
+                                const double* restrict g, int cnt, int has_g1) {
+    const size_t w = 2 * (size_t)cnt;
+    {
+        const double g0 = g[0], g1 = g[1], g2 = g[2], g3 = g[3], g4 = g[4], g5 = g[5], g6 = g[6], g7 = g[7];
+        const double* restrict o0 = op;
+        const double* restrict o1 = o0 + w;
+        const double* restrict o2 = o1 + w;
+        const double* restrict o3 = o2 + w;
+        const double* restrict o4 = o3 + w;
+        const double* restrict o5 = o4 + w;
+        const double* restrict o6 = o5 + w;
+        const double* restrict o7 = o6 + w;
+        for (int c = 0; c < cnt; c++) {
+            t1[c] += ((g0 * o0[c] + g1 * o1[c]) + (g2 * o2[c] + g3 * o3[c])) +
+                     ((g4 * o4[c] + g5 * o5[c]) + (g6 * o6[c] + g7 * o7[c]));
+            t0[c] += ((g0 * o0[cnt + c] + g1 * o1[cnt + c]) + (g2 * o2[cnt + c] + g3 * o3[cnt + c])) +
+                     ((g4 * o4[cnt + c] + g5 * o5[cnt + c]) + (g6 * o6[cnt + c] + g7 * o7[cnt + c]));
+        }
+    }
+    if (has_g1) {
+        const double g0 = g[8], g1 = g[9], g2 = g[10], g3 = g[11], g4 = g[12], g5 = g[13], g6 = g[14], g7 = g[15];
+        const double* restrict o0 = op + 8 * w;
+        const double* restrict o1 = o0 + w;
+        const double* restrict o2 = o1 + w;
+        const double* restrict o3 = o2 + w;
+        const double* restrict o4 = o3 + w;
+        const double* restrict o5 = o4 + w;
+        const double* restrict o6 = o5 + w;
+        const double* restrict o7 = o6 + w;
+        for (int c = 0; c < cnt; c++)
+            t1[c] += ((g0 * o0[c] + g1 * o1[c]) + (g2 * o2[c] + g3 * o3[c])) +
+                     ((g4 * o4[c] + g5 * o5[c]) + (g6 * o6[c] + g7 * o7[c]));
+    }
 }
 
 int railcosim_track_step(const TrkStep* s) {
@@ -219,24 +388,10 @@ int railcosim_track_step(const TrkStep* s) {
                 double g[16];
                 for (int gi = 0; gi < 2; gi++)
                     for (int sd = 0; sd < 2; sd++)
-                        for (int c = 0; c < 4; c++)
-                            g[gi * 8 + sd * 4 + c] = (gi == 1 && !same) ? 0.0 * df[p][j][sd]
-                                                                        : df[p][j][sd] * w[gi][j * 4 + c];
+                        for (int c = 0; c < 4; c++) g[gi * 8 + sd * 4 + c] = df[p][j][sd] * w[gi][j * 4 + c];
                 const idx_t o = off + (e[0][j] - s->m) * npp;
-                /* [dX1 | dX0] += g^T op, row by row (contiguous, vectorisable); the rows of g1 have no dX0 part */
-                double* restrict t1 = d1 + o;
-                double* restrict t0 = d0 + o;
-                for (int r = 0; r < 16; r += 4) {  /* four rows a pass */
-                    const double ga = g[r], gb = g[r + 1], gc = g[r + 2], gd = g[r + 3];
-                    const double* restrict oa = op + (size_t)r * 2 * cnt;
-                    const double* restrict ob = oa + 2 * cnt;
-                    const double* restrict oc = ob + 2 * cnt;
-                    const double* restrict od = oc + 2 * cnt;
-                    for (int c = 0; c < cnt; c++) t1[c] += ga * oa[c] + gb * ob[c] + gc * oc[c] + gd * od[c];
-                    if (r < 8)
-                        for (int c = cnt; c < 2 * cnt; c++)
-                            t0[c - cnt] += ga * oa[c] + gb * ob[c] + gc * oc[c] + gd * od[c];
-                }
+                /* an axle that crosses a sleeper (e1 != e0) has no g1 part here (its rows' products are zeros) */
+                correct_axle(d1 + o, d0 + o, op, g, cnt, same);
                 if (!same) {
                     const idx_t o1 = off + (e[1][j] - s->m) * npp;
                     double g1[8];
@@ -250,10 +405,7 @@ int railcosim_track_step(const TrkStep* s) {
                 }
             }
         }
-        const double* C = s->corr;
-        for (int r = 0; r < 3; r++)
-            for (int i = 0; i < n; i++)
-                S0[(size_t)r * n + i] = S1[(size_t)r * n + i] + (C[r * 2] * d1[i] + C[r * 2 + 1] * d0[i]);
+        apply_correction(S0, S1, d1, d0, s->corr, n);
     }
     /* the loads at T + h and T + 2h, and one HHT step S1 -> S2 */
     memset(s->F, 0, sizeof(double) * 2 * (size_t)n);
