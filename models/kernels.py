@@ -18,8 +18,8 @@ it, and the baseline x86-64 one); neither uses FMA, so both give the same result
 
 Why C through ctypes (measured, ``docs/studies/kernels.md``): it needs a C compiler where the library is built
 and nothing at all where it runs (no Python headers, no new package in the FMU host: the host requirement
-stays numpy and scipy); it compiles in well under a second; a ctypes call with one pointer costs about a
-microsecond. Cython would need Cython and the Python headers to build and ties the library to one Python ABI;
+stays numpy and scipy); it compiles once, in about 3 s of CPU time; a ctypes call with one pointer costs
+about a microsecond. Cython would need Cython and the Python headers to build and ties the library to one Python ABI;
 numba would add numba and llvmlite to every FMU host and compile the kernels at each instantiation (an FMU
 is extracted afresh for each instance, so its cache would not survive).
 
