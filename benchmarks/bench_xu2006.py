@@ -143,7 +143,7 @@ def _window() -> str:
 ITERATED = ["vehicle.coupling=iterated", "track.coupling=iterated", "track.window_length_m=0"]
 
 
-def turns(sets: list[str], fmu_dir: Path, steps: int = 3000, block: int = 100) -> None:
+def turns(sets: list[str], fmu_dir: Path, steps: int = 6000, block: int = 100) -> None:
     """Milliseconds per macro step through the FMUs (with the master's compiled sweep and with its Python sweep;
     with the FMUs' direct path turned off: every set and get through pythonfmu's wrapper; with the numpy
     reference) and in process, the executions advancing in turns."""
