@@ -125,6 +125,47 @@ EXTRACT_PREFIX = "railcosim_fmu_"
 _extracted: set[str] = set()
 _cleanup_lock = threading.Lock()
 _handlers_installed = False
+_reusable: dict[tuple[str, int, int], list[str]] = {}
+"""Extraction folders of FMU files whose instance this process freed after a normal end, by the file's
+(resolved path, size, mtime): the next instance of the same file takes one instead of extracting again
+(:func:`_extraction_for`)."""
+
+
+def _file_key(path) -> tuple[str, int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return str(Path(path).resolve()), st.st_size, st.st_mtime_ns
+
+
+def _extraction_for(path, name: str) -> str:
+    """A folder holding the FMU file ``path`` extracted: one a freed instance of the same file left (its
+    binary already loaded and, for a pythonfmu FMU, its Python package already imported: a sweep's next case
+    starts without either), or a new one."""
+    key = _file_key(path)
+    with _cleanup_lock:
+        free = _reusable.get(key, []) if key is not None else []
+        while free:
+            d = free.pop()
+            if Path(d).is_dir():
+                return d
+            _extracted.discard(d)
+    d = tempfile.mkdtemp(prefix=f"{EXTRACT_PREFIX}{os.getpid()}_{name}_")
+    with _cleanup_lock:
+        _extracted.add(d)
+    extract(path, d)
+    return d
+
+
+def _release_extraction(path, folder: str) -> None:
+    """Offer ``folder`` (its instance freed after a normal end) to the next instance of the same FMU file."""
+    key = _file_key(path)
+    if key is None:
+        return
+    with _cleanup_lock:
+        if folder in _extracted:
+            _reusable.setdefault(key, []).append(folder)
 
 
 def _remove_extracted() -> None:
@@ -450,10 +491,7 @@ class FmuComponent(Component):
         if not _handlers_installed:
             _remove_stale()
         _install_signal_handlers()
-        self._unzip = tempfile.mkdtemp(prefix=f"{EXTRACT_PREFIX}{os.getpid()}_{self.name}_")
-        with _cleanup_lock:
-            _extracted.add(self._unzip)
-        extract(self.path, self._unzip)
+        self._unzip = _extraction_for(self.path, self.name)
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
                                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
         cb = fmi2CallbackFunctions()
@@ -674,6 +712,7 @@ class FmuComponent(Component):
         return self._call("deSerializeFMUstate", self.slave.deSerializeFMUstate, data)
 
     def terminate(self) -> None:
+        freed_normally = False
         if self.slave is not None:
             # FMI 2.0 §2.1.3: after fmi2Discard or fmi2Error only fmi2Reset or fmi2FreeInstance may follow
             # (pythonfmu's wrapper crashes in fmi2Terminate then), after fmi2Fatal nothing: a failed instance
@@ -681,12 +720,19 @@ class FmuComponent(Component):
             if not self._failed:
                 try:
                     self.slave.terminate()
+                    freed_normally = True
                 except Exception:
                     pass
             if not self._fatal:
                 self.slave.freeInstance()
             self.slave = None
+            # a binary that may be instantiated once per process gets a fresh copy (a new folder) each time
+            freed_normally = freed_normally and not self._failed and not getattr(
+                self.md.coSimulation, "canBeInstantiatedOnlyOncePerProcess", False)
         if self._unzip:
             # pythonfmu FMUs share one interpreter: a user's pythonfmu FMU may leave modules in sys.modules
-            # that later instances import from this folder, so it is removed at exit (or on a signal), not now.
+            # that later instances import from this folder, so it is removed at exit (or on a signal), not now;
+            # after a normal end (fmi2Terminate and fmi2FreeInstance) the next instance of the file may take it
+            if freed_normally:
+                _release_extraction(self.path, self._unzip)
             self._unzip = None
