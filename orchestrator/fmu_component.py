@@ -139,6 +139,19 @@ def _file_key(path) -> tuple[str, int, int] | None:
     return str(Path(path).resolve()), st.st_size, st.st_mtime_ns
 
 
+@functools.lru_cache(maxsize=64)
+def _description(key: tuple[str, int, int]):
+    return read_model_description(key[0])
+
+
+def model_description(path):
+    """fmpy's ``read_model_description`` of the FMU file ``path`` (validated against the schema), read once per
+    file as it is on disk (resolved path, size, mtime) in a process: a sweep's next case does not parse and
+    validate its FMUs' modelDescriptions again. The object is shared: read it, never change it."""
+    key = _file_key(path)
+    return read_model_description(str(path)) if key is None else _description(key)
+
+
 def _extraction_for(path, name: str) -> str:
     """A folder holding the FMU file ``path`` extracted: one a freed instance of the same file left (its
     binary already loaded and, for a pythonfmu FMU, its Python package already imported: a sweep's next case
@@ -272,7 +285,7 @@ def _port(v, n_axles: int = 4) -> Port:
 def fmu_port_types(path) -> dict[str, str]:
     """FMI 2.0 type (``"Real"``, ``"Integer"``, ``"Enumeration"``, ``"Boolean"``, ``"String"``) of every input and
     output of the FMU file ``path``, from its modelDescription (``info`` prints them)."""
-    md = read_model_description(str(path))
+    md = model_description(path)
     return {v.name: v.type for v in md.modelVariables if v.causality in ("input", "output")}
 
 
@@ -349,7 +362,7 @@ class FmuComponent(Component):
         self.name = name
         self.path = str(fmu_path)
         check_fmu_kind(name, self.path)
-        self.md = read_model_description(self.path)
+        self.md = model_description(self.path)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.parameters = dict(parameters or {})
         self.start = dict(start or {})

@@ -87,3 +87,15 @@ def test_only_a_normally_ended_instance_of_the_unchanged_file_leaves_its_folder(
         assert d._unzip not in (folder_a, folder_b)
     finally:
         d.terminate()
+
+
+def test_the_model_description_is_read_again_when_the_file_changes(fmus, tmp_path):
+    wind = tmp_path / "WindFmu.fmu"
+    shutil.copy2(fmus["WindFmu"], wind)
+    first = fc.model_description(wind)
+    assert fc.model_description(str(wind)) is first  # the same file as it was: read once
+    shutil.copy2(fmus["TrackFmu"], wind)  # another FMU under the same name: its own description
+    st = os.stat(wind)
+    os.utime(wind, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
+    second = fc.model_description(wind)
+    assert second is not first and second.coSimulation.modelIdentifier != first.coSimulation.modelIdentifier
