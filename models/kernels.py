@@ -130,15 +130,31 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
         if rec["library"] != library_name() or not path.is_file():
             return None, f"this FMU's kernel library {rec['library']} does not match its sources"
     else:
-        path = _cache_dir() / library_name()
-        if not path.is_file():
-            built, why = compile_library(path.parent)
-            if built is None:
-                return None, why
+        return _with_argtypes(*cached_library(library_name(), None))
     try:
         lib = ctypes.CDLL(str(path))
     except OSError as exc:
         return None, f"loading {path.name} failed: {exc}"
+    return _with_argtypes(lib, "")
+
+
+def cached_library(name: str, sources: tuple[Path, ...] | None) -> tuple[ctypes.CDLL | None, str]:
+    """The library ``name`` from the cache folder (:func:`_cache_dir`), compiled there from ``sources`` (None:
+    the kernels') first when it is not there; ``(library, "")`` or ``(None, why not)``."""
+    path = _cache_dir() / name
+    if not path.is_file():
+        built, why = compile_library(path.parent, sources, name)
+        if built is None:
+            return None, why
+    try:
+        return ctypes.CDLL(str(path)), ""
+    except OSError as exc:
+        return None, f"loading {path.name} failed: {exc}"
+
+
+def _with_argtypes(lib: ctypes.CDLL | None, why: str) -> tuple[ctypes.CDLL | None, str]:
+    if lib is None:
+        return None, why
     lib.railcosim_vehicle_step.argtypes = [ctypes.c_void_p]
     lib.railcosim_vehicle_step.restype = ctypes.c_int
     lib.railcosim_track_step.argtypes = [ctypes.c_void_p]

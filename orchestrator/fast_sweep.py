@@ -66,18 +66,9 @@ def _library_name() -> str:
 
 @cache
 def _load() -> tuple[ctypes.CDLL | None, str]:
-    from railcosim.models.kernels import _cache_dir, compile_library
+    from railcosim.models.kernels import cached_library
 
-    path = _cache_dir() / _library_name()
-    if not path.is_file():
-        built, why = compile_library(path.parent, (SOURCE,), path.name)
-        if built is None:
-            return None, why
-    try:
-        lib = ctypes.CDLL(str(path))
-    except OSError as exc:
-        return None, f"loading {path.name} failed: {exc}"
-    return lib, ""
+    return cached_library(_library_name(), (SOURCE,))
 
 
 def wanted() -> bool:
