@@ -111,15 +111,19 @@ def _why_not(master) -> str:
 
 
 def build(master) -> CompiledSweep | None:
-    """The compiled sweep of ``master`` (set up), or None where the Python sweep runs (module docstring)."""
-    if _why_not(master):
+    """The compiled sweep of ``master`` (set up), or None where the Python sweep runs (module docstring); why
+    not is kept for :func:`describe`."""
+    master._sweep_note = _why_not(master)
+    if master._sweep_note:
         return None
     return CompiledSweep(_load()[0], master)
 
 
 def describe(master) -> str:
-    """For a run's summary: ``"compiled"``, or ``"Python (why)"``."""
-    return "compiled" if master._fast is not None else f"Python ({_why_not(master)})"
+    """For a run's summary: ``"compiled"``, or ``"Python (why)"`` (as decided when the master was set up)."""
+    if master._fast is not None:
+        return "compiled"
+    return f"Python ({getattr(master, '_sweep_note', '') or 'the master was not set up'})"
 
 
 class CompiledSweep:

@@ -105,6 +105,7 @@ def test_the_python_sweep_runs_where_a_component_is_not_an_fmu(tmp_path):
     try:
         ex.initialize()
         assert master._fast is None
+        assert fast_sweep.describe(master) == "Python (wind is not an FMU)"  # what summary.json says
     finally:
         ex.terminate()
 
