@@ -9,7 +9,7 @@ finiteness check and scatter of the outputs. The interface, the FMUs' states and
 records are the same, bit for bit (``tests/test_fast_sweep.py``).
 
 Statuses: the compiled sweep stops at the first call that returns anything but fmi2OK and hands it to the
-component, which treats it as its Python path does (:meth:`FmuComponent._status`: a warning is kept and the
+component, which treats it as its Python path does (:meth:`FmuComponent._hot_status`: a warning is kept and the
 sweep goes on from the next call; anything above is the same error, with the messages the FMU logged). The
 messages attached to a call's error are those the FMU logged since the sweep reached that component (its
 earlier calls of the sweep, which returned fmi2OK, included); the time a warning is stamped with is the start
@@ -75,7 +75,9 @@ def wanted() -> bool:
     return os.environ.get(SWEEP_ENV, "").strip().lower() != "python"
 
 
-_OWN = ("do_step", "set_input_values", "get_output_values", "_status", "_discarded")
+_OWN = ("do_step", "set_input_values", "get_output_values", "_hot_status")
+_PHASE_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+"""The FMI call of each phase of ``railcosim_fmi_sweep`` (0 set, 1 step, 2 get)."""
 
 
 def _refusal(master, comp, i: int) -> str:
@@ -193,16 +195,9 @@ class CompiledSweep:
             if r == 2:  # a non-finite output: the Python path's error
                 self.master._check_finite(i, self._views[i].copy(), step, t)
                 raise AssertionError("compiled sweep: non-finite output not confirmed")  # pragma: no cover
-            c, st, mark = comps[i], s.status, marks[i]
-            if phase == 0:
-                c._status("setReal", "fmi2SetReal", st, mark)
-            elif phase == 1:
-                if st == 2:
-                    c._discarded(t, h, mark)
-                c._status(f"doStep at t = {t:.9g} s (h = {h:g} s)", "fmi2DoStep", st, mark)
-            else:
-                c._status("getReal", "fmi2GetReal", st, mark)
-            # a warning (kept by _status): on with the next call
+            c = comps[i]
+            c._hot_status(_PHASE_CALLS[phase], s.status, marks[i], t, h)
+            # a warning (kept by _hot_status): on with the next call
             marks[i] = c._n_logged
             s.at_phase = phase + 1
         self._take_last(len(comps))

@@ -29,6 +29,7 @@ import collections
 import ctypes
 import functools
 import logging
+import math
 import os
 import re
 import shutil
@@ -477,13 +478,26 @@ class FmuComponent(Component):
             self._arr_cache[key] = hit
         return hit
 
-    def _raw_call(self, what: str, fname: str, *args) -> None:
-        """The hot path's FMI call: the shared library's function itself (fmpy's wrapper adds nothing when no
-        call logger is set), its status checked: fmi2Warning is kept and logged, anything above an error."""
+    def _raw_call(self, fname: str, *args) -> None:
+        """The hot path's FMI call (``fmi2SetReal``, ``fmi2GetReal``): the shared library's function itself (fmpy's
+        wrapper adds nothing when no call logger is set), its status checked (:meth:`_hot_status`)."""
         mark = self._n_logged
         status = self._raw[fname](self.slave.component, *args)
         if status:
-            self._status(what, fname, status, mark)
+            self._hot_status(fname, status, mark)
+
+    def _hot_status(self, fname: str, status: int, mark: int, t: float = math.nan, h: float = math.nan) -> None:
+        """The status other than fmi2OK of a hot call (:data:`HOT_CALLS`; ``t``, ``h`` those of an fmi2DoStep),
+        whoever made it (this component or the master's compiled sweep, :mod:`railcosim.orchestrator.fast_sweep`):
+        fmi2Warning is kept and logged, an fmi2Discard of fmi2DoStep asked whether the FMU ends the simulation,
+        anything above an error."""
+        if fname == "fmi2DoStep":
+            if status == 2:
+                self._discarded(t, h, mark)
+            what = f"doStep at t = {t:.9g} s (h = {h:g} s)"
+        else:
+            what = {"fmi2SetReal": "setReal", "fmi2GetReal": "getReal"}[fname]
+        self._status(what, fname, status, mark)
 
     def _status(self, what: str, fname: str, status: int, mark: int) -> None:
         """Handle a call's status other than fmi2OK (the messages logged since ``mark`` were logged in it)."""
@@ -625,7 +639,7 @@ class FmuComponent(Component):
             return self.set_input_array(index, values)
         vrs, arr, n, view = index.arrays
         view[:] = values
-        self._raw_call("setReal", "fmi2SetReal", vrs, n, arr)
+        self._raw_call("fmi2SetReal", vrs, n, arr)
 
     def get_output_values(self, index: Sequence[str]) -> np.ndarray:
         if type(index) is not self._Handle:
@@ -633,7 +647,7 @@ class FmuComponent(Component):
         if not index.real:
             return self.get_outputs(index)
         vrs, arr, n, view = index.arrays
-        self._raw_call("getReal", "fmi2GetReal", vrs, n, arr)
+        self._raw_call("fmi2GetReal", vrs, n, arr)
         return view.copy()
 
     def set_input_array(self, names: Sequence[str], values: np.ndarray) -> None:
@@ -667,9 +681,7 @@ class FmuComponent(Component):
         mark = self._n_logged
         status = self._raw["fmi2DoStep"](self.slave.component, t, h, 0)
         if status:
-            if status == 2:
-                self._discarded(t, h, mark)
-            self._status(f"doStep at t = {t:.9g} s (h = {h:g} s)", "fmi2DoStep", status, mark)
+            self._hot_status("fmi2DoStep", status, mark, t, h)
 
     @staticmethod
     def _inquire(getter, kind: int):
@@ -740,7 +752,7 @@ class FmuComponent(Component):
                 self.slave.freeInstance()
             self.slave = None
             # a binary that may be instantiated once per process gets a fresh copy (a new folder) each time
-            freed_normally = freed_normally and not self._failed and not getattr(
+            freed_normally = freed_normally and not getattr(
                 self.md.coSimulation, "canBeInstantiatedOnlyOncePerProcess", False)
         if self._unzip:
             # pythonfmu FMUs share one interpreter: a user's pythonfmu FMU may leave modules in sys.modules

@@ -928,10 +928,11 @@ class Jacobi(MasterAlgorithm):
         u_new = u_old.copy()
         if self._fast is not None:
             self._fast.run(t, self.h, u_old, self.u, u_new, n + 1)
-        for i, comp in enumerate(self.system.components if self._fast is None else ()):
-            self._set_inputs(i, u_old, self.u)  # sampled inputs: the values at t_n, never extrapolated
-            comp.do_step(t, self.h)
-            self._read_outputs(i, u_new, n + 1, t)
+        else:
+            for i, comp in enumerate(self.system.components):
+                self._set_inputs(i, u_old, self.u)  # sampled inputs: the values at t_n, never extrapolated
+                comp.do_step(t, self.h)
+                self._read_outputs(i, u_new, n + 1, t)
         res = self._relative_residual(u_new - u_old, u_new)
         self._accept(u_new)
         return self._stats(n + 1, 1, res, (res,), u_new)
