@@ -419,22 +419,8 @@ class WindField:
                 f"wind field sampled at t = {t:.3f} s, x = {x:.3f} m, outside "
                 f"t = {self._t0}..{self.t_end} s, x = {self._xlist[0]}..{self._xlist[-1]} m"
             )
-        # the cell: _index_x written out, math.floor's int clipped to the grid (min(max(i, 0), n − 2))
+        i, a = self._index_x(x)
         nx, nt = self._nx, self._nt
-        if self._uniform:  # (never with one point)
-            s = (x - self._xlist[0]) / self._dx
-            i = math.floor(s)
-            if i < 0:
-                i = 0
-            elif i > nx - 2:
-                i = nx - 2
-            a = s - i
-        elif nx == 1:
-            i, a = 0, 0.0
-        else:
-            xl = self._xlist
-            i = min(max(bisect_right(xl, x) - 1, 0), nx - 2)
-            a = (x - xl[i]) / (xl[i + 1] - xl[i])
         s = (t - self._t0) / self._dt
         if nt > 1:
             k = math.floor(s)
