@@ -129,13 +129,15 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
         path = CSRC / rec["library"]
         if rec["library"] != library_name() or not path.is_file():
             return None, f"this FMU's kernel library {rec['library']} does not match its sources"
-    else:
-        return _with_argtypes(*cached_library(library_name(), None))
+        return _with_argtypes(*_open(path))
+    return _with_argtypes(*cached_library(library_name(), None))
+
+
+def _open(path: Path) -> tuple[ctypes.CDLL | None, str]:
     try:
-        lib = ctypes.CDLL(str(path))
+        return ctypes.CDLL(str(path)), ""
     except OSError as exc:
         return None, f"loading {path.name} failed: {exc}"
-    return _with_argtypes(lib, "")
 
 
 def cached_library(name: str, sources: tuple[Path, ...] | None) -> tuple[ctypes.CDLL | None, str]:
@@ -146,10 +148,7 @@ def cached_library(name: str, sources: tuple[Path, ...] | None) -> tuple[ctypes.
         built, why = compile_library(path.parent, sources, name)
         if built is None:
             return None, why
-    try:
-        return ctypes.CDLL(str(path)), ""
-    except OSError as exc:
-        return None, f"loading {path.name} failed: {exc}"
+    return _open(path)
 
 
 def _with_argtypes(lib: ctypes.CDLL | None, why: str) -> tuple[ctypes.CDLL | None, str]:
